@@ -15,8 +15,8 @@ import pytest
 
 from boresight import cli, config, geometry
 from boresight.commands.aim import parse_target
-from boresight.kinematics import PanTilt
 from boresight.telemetry import read_tick_log
+from boresight.unit import pantilt_from_settings
 
 TICK_DEG = math.degrees(2.0 * math.pi / 4096)
 KEYS = {"goal_pan_deg", "goal_tilt_deg", "present_pan_deg", "present_tilt_deg",
@@ -62,7 +62,7 @@ def test_aim_json_has_the_issue_keys_and_a_sub_tick_error(tmp_path, capsys):
     assert data["settled"] is True
     assert data["pointing_error_deg"] <= TICK_DEG
     settings = config.load(_config(tmp_path))
-    goal = PanTilt.from_settings(settings).solve(np.array([2.0, 0.5, 0.3]), near=np.zeros(2))
+    goal = pantilt_from_settings(settings).solve(np.array([2.0, 0.5, 0.3]), near=np.zeros(2))
     assert data["goal_pan_deg"] == pytest.approx(math.degrees(goal[0]), abs=1e-9)
     assert data["goal_tilt_deg"] == pytest.approx(math.degrees(goal[1]), abs=1e-9)
     assert abs(data["present_pan_deg"] - data["goal_pan_deg"]) <= TICK_DEG
@@ -72,7 +72,7 @@ def test_aim_json_has_the_issue_keys_and_a_sub_tick_error(tmp_path, capsys):
 
 def test_mount_frame_targets_go_through_the_mount_pose(tmp_path, capsys):
     path = _config(tmp_path, position_m="[1.0, 2.0, 0.5]", rpy_deg="[0.0, 0.0, 90.0]")
-    pantilt = PanTilt.from_settings(config.load(path))
+    pantilt = pantilt_from_settings(config.load(path))
     in_mount = np.array([2.0, 0.5, 0.3])
     in_world = geometry.apply_transform(pantilt.world_from_mount, in_mount)
     code, mount, err = _json(capsys, ["aim", *map(str, in_mount), "--frame", "mount",

@@ -12,6 +12,7 @@ import boresight.dynamixel
 from boresight import cli, config
 from boresight.commands import run as run_command
 from boresight.telemetry import read_tick_log
+from boresight.unit import pantilt_from_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
@@ -209,11 +210,10 @@ def test_ctrl_c_mid_run_restores_the_hook_and_leaves_a_complete_log(tmp_path):
 
     from boresight import script
     from boresight.controller import Controller
-    from boresight.kinematics import PanTilt
     from boresight.telemetry import TickLog
 
     settings = config.load()
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     steps = script.from_dict({"steps": [{"pan_tilt_deg": [40, 0]}, {"dwell_s": 5.0}]})
     seen = []
 

@@ -11,7 +11,7 @@ import pytest
 from boresight import config, geometry
 from boresight.cli import main
 from boresight.errors import UnreachableTarget
-from boresight.kinematics import PanTilt
+from boresight.unit import pantilt_from_settings
 
 WIDE_UNIT = """
 [mount]
@@ -50,7 +50,7 @@ def wide_config(tmp_path):
 
 def test_json_values_match_the_solver(capsys):
     data = solve_json(capsys, "2.0", "0.5", "0.3")
-    pantilt = PanTilt.from_settings(config.load())
+    pantilt = pantilt_from_settings(config.load())
     angles = pantilt.solve([2.0, 0.5, 0.3])
     assert data["pan_deg"] == pytest.approx(math.degrees(angles[0]), abs=1e-12)
     assert data["tilt_deg"] == pytest.approx(math.degrees(angles[1]), abs=1e-12)
@@ -87,7 +87,7 @@ def test_near_picks_the_branch(capsys, wide_config):
     assert 90 < over["tilt_deg"] < 190
     # Both branches put the ray through the target (the offsets differ, so the
     # flipped tilt is not exactly 180 - tilt).
-    pantilt = PanTilt.from_settings(config.load(wide_config))
+    pantilt = pantilt_from_settings(config.load(wide_config))
     for data in (front, over):
         angles = np.radians([data["pan_deg"], data["tilt_deg"]])
         assert pantilt.pointing_error(angles, [3, 0, 2]) < 1e-12
@@ -107,7 +107,7 @@ def test_clamp_reports_the_pointing_error(capsys):
 def test_config_from_the_environment(capsys, monkeypatch, wide_config):
     monkeypatch.setenv(config.ENV_VAR, wide_config)
     data = solve_json(capsys, "3", "0", "1")
-    pantilt = PanTilt.from_settings(config.load(wide_config))
+    pantilt = pantilt_from_settings(config.load(wide_config))
     assert data["tilt_deg"] == pytest.approx(math.degrees(pantilt.solve([3, 0, 1])[1]))
 
 

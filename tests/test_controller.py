@@ -21,6 +21,7 @@ from boresight.errors import BusError, ServoError, UnreachableTarget
 from boresight.kinematics import PanTilt
 from boresight.sim import VirtualBus
 from boresight.telemetry import TickLog, read_tick_log
+from boresight.unit import pantilt_from_settings
 
 PACKAGED = Path(config.__file__).parent / "data" / "pantilt.toml"
 
@@ -189,7 +190,7 @@ class Ticks:
 
 def test_aim_settles_within_a_tick_angle_and_the_bus_got_exactly_the_plan():
     settings = _settings()
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     ticks = Ticks()
     with Driver(settings, port="sim") as driver:
         driver.sim.clear_logs()
@@ -226,7 +227,7 @@ def test_aim_settles_within_a_tick_angle_and_the_bus_got_exactly_the_plan():
 
 def test_a_joint_angle_aim_and_home_and_the_log_rows(tmp_path):
     settings = _settings(bus={"read_every_ticks": 3})
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     path = tmp_path / "ticks.csv"
     goal_rad = np.radians([30.0, -20.0])
     with TickLog(path) as log, Driver(settings, port="sim") as driver:
@@ -256,7 +257,7 @@ def test_one_tick_schedule_through_move_settle_dwell_and_the_next_move():
     # The controller's clock is a fake one that moves only when slept on, so the
     # deadlines are exact whatever the machine's load.
     settings = _settings()
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     clock = FakeClock()
     ticks = Ticks()
     with Driver(settings, port="sim") as driver:
@@ -276,7 +277,7 @@ def test_one_tick_schedule_through_move_settle_dwell_and_the_next_move():
 
 def test_an_unreachable_goal_fails_before_anything_is_sent():
     settings = _settings()
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     with Driver(settings, port="sim") as driver:
         driver.sim.clear_logs()
         controller = Controller(settings, driver, pantilt)
@@ -289,7 +290,7 @@ def test_an_unreachable_goal_fails_before_anything_is_sent():
 def test_ctrl_c_mid_move_stops_within_a_tick_in_the_policy_state_with_the_log_flushed(
         tmp_path, policy):
     settings = _settings(bus={"on_exit": policy})
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     path = tmp_path / "ticks.csv"
     ticks = Ticks(interrupt_at=12)
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
@@ -326,7 +327,7 @@ def test_ctrl_c_mid_move_stops_within_a_tick_in_the_policy_state_with_the_log_fl
 def test_an_error_mid_move_leaves_the_policy_state_and_a_complete_log(tmp_path, policy,
                                                                       failure):
     settings = _settings(bus={"on_exit": policy})
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     path = tmp_path / "ticks.csv"
     records = []
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
@@ -366,7 +367,7 @@ def test_an_error_mid_move_leaves_the_policy_state_and_a_complete_log(tmp_path, 
 
 def test_track_follows_a_scripted_stream_smoothly_and_settles_on_the_last_target():
     settings = _settings()
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     points = [np.array([2.0, 0.5, 0.3]), np.array([1.0, -1.0, 0.5]), np.array([0.5, 1.5, 1.0])]
     stream = [points[0], *[None] * 15, points[1], *[None] * 8, points[2]]
     ticks = Ticks()
@@ -405,7 +406,7 @@ class SpyPanTilt(PanTilt):
 def test_track_solves_off_the_tick_thread_and_aims_an_unreachable_target_at_the_best_angles():
     # The clamped solve of an out-of-reach target takes tens of ms: not on the tick.
     settings = _settings()
-    base = PanTilt.from_settings(settings)
+    base = pantilt_from_settings(settings)
     pantilt = SpyPanTilt(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)})
     target = np.array([0.0, 0.0, 5.0])  # overhead: beyond the tilt limit
     best_rad, best_error_rad = base.solve(target, near=np.zeros(2), clamp=True)
@@ -444,7 +445,7 @@ class OvershootMove:
 
 def test_a_tracking_move_that_overshoots_a_limit_is_clipped_and_stands_there():
     settings = _settings()
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     upper_rad = settings.pan.max_rad
     goal_rad = np.array([upper_rad - math.radians(5.0), 0.0])
     bulge_rad = np.array([math.radians(120.0), 0.0])
@@ -533,7 +534,7 @@ def unit(request):
 
 def test_aim_a_few_degrees_from_where_it_stands(unit):
     settings, port, tolerance_ticks = unit
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     with Driver(settings, port=port) as driver:
         controller = Controller(settings, driver, pantilt)
         start = controller.commanded_rad

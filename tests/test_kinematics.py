@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from boresight import config, geometry
 from boresight.errors import GeometryError, UnreachableTarget
 from boresight.kinematics import PanTilt
+from boresight.unit import pantilt_from_settings
 
 PROPERTY = settings(max_examples=80, deadline=None)
 DEG = math.pi / 180.0
@@ -65,7 +66,7 @@ def units(draw) -> PanTilt:
 
 
 def test_from_settings_reads_the_default_unit():
-    pantilt = PanTilt.from_settings(config.load())
+    pantilt = pantilt_from_settings(config.load())
     np.testing.assert_array_equal(pantilt.world_from_mount, np.eye(4))
     np.testing.assert_array_equal(pantilt.tilt_axis_in_pan, [0.0, 0.0, 0.045])
     np.testing.assert_array_equal(pantilt.boresight_in_tilt, [0.03, 0.0, 0.02])
@@ -78,7 +79,7 @@ def test_from_settings_mount_pose():
         "mount": {"position_m": [1.0, 2.0, 3.0], "rpy_deg": [0.0, 0.0, 90.0]},
         "joints": {"pan": {"id": 1, "min_deg": -90, "max_deg": 90},
                    "tilt": {"id": 2, "min_deg": -30, "max_deg": 30}}})
-    pantilt = PanTilt.from_settings(settings_)
+    pantilt = pantilt_from_settings(settings_)
     pose = pantilt.forward(0.0, 0.0)
     np.testing.assert_allclose(pose[:3, 3], [1.0, 2.0, 3.0])
     np.testing.assert_allclose(pose[:3, 0], [0.0, 1.0, 0.0], atol=1e-15)  # yawed left
@@ -133,7 +134,7 @@ def test_forward_matches_an_independent_chain_and_is_vectorized():
 
 
 def test_solve_default_unit_example():
-    pantilt = PanTilt.from_settings(config.load())
+    pantilt = pantilt_from_settings(config.load())
     target = np.array([2.0, 0.5, 0.3])
     angles = pantilt.solve(target)
     assert angles.shape == (2,)
@@ -209,7 +210,7 @@ def test_solve_is_vectorized_and_matches_the_one_target_path():
 
 
 def test_solve_over_more_targets_than_one_block():
-    pantilt = PanTilt.from_settings(config.load())
+    pantilt = pantilt_from_settings(config.load())
     rng = np.random.default_rng(2)
     targets = np.column_stack((rng.uniform(1, 10, 40000), rng.uniform(-5, 5, 40000),
                                rng.uniform(-1, 2, 40000)))
@@ -262,7 +263,7 @@ def test_solve_with_a_boresight_behind_the_tilt_axis():
     ([0.0, 0.0, 0.05], "tilt", r"too close: 0\.0050 m from the tilt axis"),
 ])
 def test_unreachable_targets_name_the_joint_and_the_excess(target, joint, match):
-    pantilt = PanTilt.from_settings(config.load())
+    pantilt = pantilt_from_settings(config.load())
     with pytest.raises(UnreachableTarget, match=match) as raised:
         pantilt.solve(target)
     assert raised.value.joint == joint
@@ -279,7 +280,7 @@ def test_too_close_for_the_lateral_offset():
 
 
 def test_batch_error_names_the_index():
-    pantilt = PanTilt.from_settings(config.load())
+    pantilt = pantilt_from_settings(config.load())
     with pytest.raises(UnreachableTarget, match=r"^target\[1\] \[-2, 0, 0\.3\] m is out of reach"):
         pantilt.solve([[2.0, 0.0, 0.3], [-2.0, 0.0, 0.3]])
 
@@ -292,7 +293,7 @@ def test_solve_bad_input(target, near):
 
 
 def test_clamp_returns_reachable_angles_and_the_remaining_error():
-    pantilt = PanTilt.from_settings(config.load())
+    pantilt = pantilt_from_settings(config.load())
     targets = np.array([[2.0, 0.5, 0.3], [-2.0, 0.0, 0.3], [0.0, 0.0, 5.0], [0.0, 0.0, 0.05]])
     angles, error_rad = pantilt.solve(targets, clamp=True)
     pantilt.check_limits(angles)
@@ -311,7 +312,7 @@ def test_clamp_returns_reachable_angles_and_the_remaining_error():
 
 
 def test_clamp_is_as_good_as_a_grid_search():
-    pantilt = PanTilt.from_settings(config.load())
+    pantilt = pantilt_from_settings(config.load())
     pan = np.linspace(*pantilt.pan_limits, 341)
     tilt = np.linspace(*pantilt.tilt_limits, 146)
     grid = np.stack(np.meshgrid(pan, tilt, indexing="ij"), axis=-1)
@@ -370,7 +371,7 @@ def test_check_limits():
 
 
 def test_look_at_frame_is_the_rune_frame_of_the_solved_boresight():
-    pantilt = PanTilt.from_settings(config.load())
+    pantilt = pantilt_from_settings(config.load())
     targets = np.array([[2.0, 0.5, 0.3], [1.0, -3.0, 2.0], [4.0, 0.0, -1.0]])
     frames = pantilt.look_at_frame(targets)
     assert frames.shape == (3, 3, 3)

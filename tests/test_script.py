@@ -13,10 +13,10 @@ from boresight import config, script
 from boresight.controller import Controller
 from boresight.dynamixel import Driver
 from boresight.errors import ConfigError, UnreachableTarget
-from boresight.kinematics import PanTilt
+from boresight.unit import pantilt_from_settings
 
 SETTINGS = config.load()
-PANTILT = PanTilt.from_settings(SETTINGS)
+PANTILT = pantilt_from_settings(SETTINGS)
 RATE_HZ = SETTINGS.controller.rate_hz
 JOINT_SPEED_RAD_S = np.array([j.max_speed_rad_s for j in SETTINGS.joints])
 JOINT_ACCEL_RAD_S2 = np.array([j.max_accel_rad_s2 for j in SETTINGS.joints])

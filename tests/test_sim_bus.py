@@ -8,6 +8,7 @@ import dynamixel_sdk as sdk
 import pytest
 
 from boresight import config
+from boresight.codes import BROADCAST_ID, STATUS_ALERT, Instruction, StatusError
 from boresight.errors import BusError
 from boresight.servo_models import model_by_name
 from boresight.sim import VirtualBus, protocol
@@ -63,9 +64,9 @@ def test_ping_read_write(client, bus):
     assert ph.write4ByteTxRx(port, 1, GOAL, 1000) == (sdk.COMM_SUCCESS, 0)
     assert ph.read4ByteTxRx(port, 1, GOAL) == (1000, sdk.COMM_SUCCESS, 0)
     assert ph.write4ByteTxRx(port, 1, GOAL, 5000) == (sdk.COMM_SUCCESS,
-                                                      protocol.DATA_LIMIT_ERROR)
+                                                      StatusError.DATA_LIMIT_ERROR)
     assert ph.write1ByteTxRx(port, 1, XL430.item("ID").address, 9) == (sdk.COMM_SUCCESS,
-                                                                     protocol.ACCESS_ERROR)
+                                                                     StatusError.ACCESS_ERROR)
     assert bus.goal_log(1) == [1000]
     bus.write_register(2, "Present Input Voltage", 119)
     assert ph.read2ByteTxRx(port, 2, XL430.item("Present Input Voltage").address)[0] == 119
@@ -104,8 +105,8 @@ def test_reg_write_action_reboot_clear_and_factory_reset(client, bus):
     assert ph.action(port, sdk.BROADCAST_ID) == sdk.COMM_SUCCESS
     assert ph.read4ByteTxRx(port, 1, GOAL)[0] == 777
     bus.latch_hardware_error(1, 0x20)
-    assert ph.ping(port, 1) == (1060, sdk.COMM_SUCCESS, protocol.ALERT)
-    assert ph.reboot(port, 1) == (sdk.COMM_SUCCESS, protocol.ALERT)
+    assert ph.ping(port, 1) == (1060, sdk.COMM_SUCCESS, STATUS_ALERT)
+    assert ph.reboot(port, 1) == (sdk.COMM_SUCCESS, STATUS_ALERT)
     assert ph.ping(port, 1) == (1060, sdk.COMM_SUCCESS, 0)
     assert ph.clearMultiTurn(port, 1) == (sdk.COMM_SUCCESS, 0)
     assert ph.factoryReset(port, 2, 0x02) == (sdk.COMM_SUCCESS, 0)
@@ -153,16 +154,16 @@ def test_ten_thousand_sync_write_and_sync_read_cycles(client, bus, patient_sdk):
     assert bus.goal_log(1) == [g[0] for g in sent] and bus.goal_log(2) == [g[1] for g in sent]
     log = bus.instruction_log()
     assert len(log) == 20_000
-    assert [entry[2] for entry in log[:4]] == [protocol.SYNC_WRITE, protocol.SYNC_READ,
-                                               protocol.SYNC_WRITE, protocol.FAST_SYNC_READ]
-    assert all(entry[1] == protocol.BROADCAST_ID for entry in log)
+    assert [entry[2] for entry in log[:4]] == [Instruction.SYNC_WRITE, Instruction.SYNC_READ,
+                                               Instruction.SYNC_WRITE, Instruction.FAST_SYNC_READ]
+    assert all(entry[1] == BROADCAST_ID for entry in log)
     assert all(b[0] <= a[0] for a, b in zip(log[1:], log[:-1], strict=True))
 
 
 def test_spy_log_records_params_and_clears(client, bus):
     client.ph.write1ByteTxRx(client.port, 2, XL430.item("LED").address, 1)
     (entry,) = bus.instruction_log()
-    assert entry[1:] == (2, protocol.WRITE, bytes([XL430.item("LED").address, 0, 1]))
+    assert entry[1:] == (2, Instruction.WRITE, bytes([XL430.item("LED").address, 0, 1]))
     bus.clear_logs()
     assert bus.instruction_log() == [] and bus.goal_log(1) == []
 
@@ -201,7 +202,7 @@ def test_faults_from_settings():
     with VirtualBus(sim_settings(faults=faults)) as bus:
         client = Client(bus.port)
         try:
-            assert client.ph.ping(client.port, 1) == (1060, sdk.COMM_SUCCESS, protocol.ALERT)
+            assert client.ph.ping(client.port, 1) == (1060, sdk.COMM_SUCCESS, STATUS_ALERT)
             assert client.ph.ping(client.port, 2)[1] == sdk.COMM_RX_TIMEOUT
             assert bus.read_register(1, "Hardware Error Status") == 0x04
         finally:
@@ -220,7 +221,7 @@ def test_per_servo_faults_from_a_config_file():
         client = Client(bus.port)
         try:
             assert client.ph.ping(client.port, 1)[1] == sdk.COMM_RX_TIMEOUT
-            assert client.ph.ping(client.port, 2) == (1020, sdk.COMM_SUCCESS, protocol.ALERT)
+            assert client.ph.ping(client.port, 2) == (1020, sdk.COMM_SUCCESS, STATUS_ALERT)
             assert bus.read_register(1, "Hardware Error Status") == 0
         finally:
             client.close()
@@ -254,7 +255,8 @@ def test_realistic_schedule_is_wire_time_plus_return_delay():
     settings = sim_settings("realistic", usb_latency_ms=16.0)
     wire = _Wire(-1, settings)
     request = protocol.PacketParser().feed(
-        protocol.instruction_packet(0xFE, protocol.SYNC_READ, b"\x84\x00\x04\x00\x01\x02"), 5.0)[0]
+        protocol.instruction_packet(0xFE, Instruction.SYNC_READ,
+                                    b"\x84\x00\x04\x00\x01\x02"), 5.0)[0]
     replies = [Reply(b"r" * 15, 500e-6, 0.0, 1), Reply(b"s" * 15, 0.0, 1e-3, 2)]
     wire.schedule(request, replies, 1_000_000, 5.0)
     byte_s = 10e-6

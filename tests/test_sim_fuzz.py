@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from boresight import config
+from boresight.codes import Instruction
 from boresight.servo_models import model_by_name
 from boresight.sim import VirtualBus, protocol
 from boresight.sim.bus import INSTANT_BYTE_GAP_S
@@ -21,24 +22,24 @@ XL430 = model_by_name("XL430-W250")
 SERVOS = tuple(config.SimServoSettings(i, XL430) for i in (1, 2))
 
 VALID = [
-    protocol.instruction_packet(1, protocol.PING),
-    protocol.instruction_packet(1, protocol.READ, b"\x84\x00\x04\x00"),
-    protocol.instruction_packet(2, protocol.WRITE, b"\x40\x00\x01"),
-    protocol.instruction_packet(1, protocol.WRITE, b"\x74\x00\xff\xff\xfd\x00"),
-    protocol.instruction_packet(1, protocol.REG_WRITE, b"\x74\x00\x00\x08\x00\x00"),
-    protocol.instruction_packet(0xFE, protocol.ACTION),
-    protocol.instruction_packet(2, protocol.REBOOT),
-    protocol.instruction_packet(1, protocol.CLEAR, bytes([1, 0x44, 0x58, 0x4C, 0x22])),
-    protocol.instruction_packet(2, protocol.FACTORY_RESET, b"\x02"),
-    protocol.instruction_packet(0xFE, protocol.SYNC_READ, b"\x84\x00\x04\x00\x01\x02"),
-    protocol.instruction_packet(0xFE, protocol.FAST_SYNC_READ, b"\x70\x00\x18\x00\x02\x01"),
-    protocol.instruction_packet(0xFE, protocol.SYNC_WRITE,
+    protocol.instruction_packet(1, Instruction.PING),
+    protocol.instruction_packet(1, Instruction.READ, b"\x84\x00\x04\x00"),
+    protocol.instruction_packet(2, Instruction.WRITE, b"\x40\x00\x01"),
+    protocol.instruction_packet(1, Instruction.WRITE, b"\x74\x00\xff\xff\xfd\x00"),
+    protocol.instruction_packet(1, Instruction.REG_WRITE, b"\x74\x00\x00\x08\x00\x00"),
+    protocol.instruction_packet(0xFE, Instruction.ACTION),
+    protocol.instruction_packet(2, Instruction.REBOOT),
+    protocol.instruction_packet(1, Instruction.CLEAR, bytes([1, 0x44, 0x58, 0x4C, 0x22])),
+    protocol.instruction_packet(2, Instruction.FACTORY_RESET, b"\x02"),
+    protocol.instruction_packet(0xFE, Instruction.SYNC_READ, b"\x84\x00\x04\x00\x01\x02"),
+    protocol.instruction_packet(0xFE, Instruction.FAST_SYNC_READ, b"\x70\x00\x18\x00\x02\x01"),
+    protocol.instruction_packet(0xFE, Instruction.SYNC_WRITE,
                                 b"\x74\x00\x04\x00\x01\x00\x08\x00\x00\x02\x00\x04\x00\x00"),
-    protocol.instruction_packet(0xFE, protocol.BULK_READ,
+    protocol.instruction_packet(0xFE, Instruction.BULK_READ,
                                 b"\x01\x84\x00\x04\x00\x02\x00\x00\x92\x00"),
-    protocol.instruction_packet(0xFE, protocol.FAST_BULK_READ,
+    protocol.instruction_packet(0xFE, Instruction.FAST_BULK_READ,
                                 b"\x01\x84\x00\x04\x00\x02\x46\x00\x01\x00"),
-    protocol.instruction_packet(0xFE, protocol.BULK_WRITE, b"\x01\x41\x00\x01\x00\x01"),
+    protocol.instruction_packet(0xFE, Instruction.BULK_WRITE, b"\x01\x41\x00\x01\x00\x01"),
 ]
 
 
@@ -76,7 +77,7 @@ def test_streams_never_crash_the_engine_and_it_answers_after(stream):
             engine.handle(packet)
     now[0] += 1.0  # longer than the byte-to-byte time: a half packet is dropped
     for servo in engine.servos:
-        ping = protocol.instruction_packet(servo.id, protocol.PING)
+        ping = protocol.instruction_packet(servo.id, Instruction.PING)
         (packet,) = parser.feed(ping, now[0])
         replies = [r.data for r in engine.handle(packet)]
         assert replies == [protocol.status_packet(servo.id, servo.error_byte(),

@@ -11,6 +11,7 @@ import pytest
 from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 
 from boresight import config
+from boresight.codes import STATUS_ALERT, Instruction, StatusError
 from boresight.servo_models import model_by_name
 from boresight.sim import protocol
 from boresight.sim.engine import Engine
@@ -115,7 +116,7 @@ def test_action_after_reg_write_applies_it():
     assert servo.get("Goal Velocity") == 200 and servo.get("Registered Instruction") == 0
     # Action with nothing registered: Instruction Error.
     assert answer(engine, hexbytes("FF FF FD 00 01 03 00 05 02 CE")) == [
-        protocol.status_packet(1, protocol.INSTRUCTION_ERROR)]
+        protocol.status_packet(1, StatusError.INSTRUCTION_ERROR)]
 
 
 def test_sync_and_bulk_write_vectors_reach_the_registers():
@@ -131,27 +132,28 @@ def test_sync_and_bulk_write_vectors_reach_the_registers():
 def test_factory_reset_options():
     engine = make_engine(xm(5, registers={"Baud Rate": 3, "Return Delay Time": 0}))
     servo = engine.servo(5)
-    answer(engine, protocol.instruction_packet(5, protocol.FACTORY_RESET, b"\x02"))
+    answer(engine, protocol.instruction_packet(5, Instruction.FACTORY_RESET, b"\x02"))
     assert (servo.id, servo.get("Baud Rate"), servo.get("Return Delay Time")) == (5, 3, 250)
-    answer(engine, protocol.instruction_packet(5, protocol.FACTORY_RESET, b"\x01"))
+    answer(engine, protocol.instruction_packet(5, Instruction.FACTORY_RESET, b"\x01"))
     assert (servo.id, servo.get("Baud Rate")) == (5, 1)
-    assert answer(engine, protocol.instruction_packet(5, protocol.FACTORY_RESET, b"\xff")) == [
+    assert answer(engine, protocol.instruction_packet(5, Instruction.FACTORY_RESET, b"\xff")) == [
         protocol.status_packet(5, 0)]  # answers with the old ID, then becomes ID 1
     assert servo.id == 1
     # A broadcast Reset All is not executed (firmware 42+).
     servo.set("Return Delay Time", 0)
-    assert answer(engine, protocol.instruction_packet(0xFE, protocol.FACTORY_RESET, b"\xff")) == []
+    reset_all = protocol.instruction_packet(0xFE, Instruction.FACTORY_RESET, b"\xff")
+    assert answer(engine, reset_all) == []
     assert servo.get("Return Delay Time") == 0
-    assert answer(engine, protocol.instruction_packet(1, protocol.FACTORY_RESET, b"\x07")) == [
-        protocol.status_packet(1, protocol.DATA_RANGE_ERROR)]
+    assert answer(engine, protocol.instruction_packet(1, Instruction.FACTORY_RESET, b"\x07")) == [
+        protocol.status_packet(1, StatusError.DATA_RANGE_ERROR)]
 
 
 def test_stuffing_both_ways():
-    body = bytes([protocol.WRITE, 0x74, 0x00, 0xFF, 0xFF, 0xFD, 0x00])
+    body = bytes([Instruction.WRITE, 0x74, 0x00, 0xFF, 0xFF, 0xFD, 0x00])
     assert protocol.stuff(body) == bytes([3, 0x74, 0, 0xFF, 0xFF, 0xFD, 0xFD, 0])
     assert protocol.unstuff(protocol.stuff(body)) == body
-    stuffed = protocol.instruction_packet(1, protocol.WRITE, body[1:])
-    plain = protocol.instruction_packet(1, protocol.WRITE, body[1:], stuffed=False)
+    stuffed = protocol.instruction_packet(1, Instruction.WRITE, body[1:])
+    plain = protocol.instruction_packet(1, Instruction.WRITE, body[1:], stuffed=False)
     assert len(stuffed) == len(plain) + 1
     assert sdk_crc_ok(stuffed) and sdk_crc_ok(plain)
     # The SDK stuffs exactly as we do.
@@ -162,7 +164,7 @@ def test_stuffing_both_ways():
         assert parsed.params == body[1:] and parsed.crc_ok
     # Replies are stuffed: a Read returning FF FF FD carries an extra FD.
     engine = make_engine(xm(1, registers={"Goal Position": 0x00FDFFFF}))
-    (reply,) = answer(engine, protocol.instruction_packet(1, protocol.READ, b"\x74\x00\x04\x00"))
+    (reply,) = answer(engine, protocol.instruction_packet(1, Instruction.READ, b"\x74\x00\x04\x00"))
     assert reply == protocol.frame(1, bytes([0x55, 0, 0xFF, 0xFF, 0xFD, 0xFD, 0x00]),
                                    stuffed=False)
     assert sdk_crc_ok(reply)
@@ -172,7 +174,7 @@ def test_parser_resyncs_after_garbage_and_splits_packets():
     ping = hexbytes("FF FF FD 00 01 03 00 01 19 4E")
     parser = PacketParser()
     stream = b"\x00\xff\xff\xfd" + b"\x12\xff" + ping + ping[:5]
-    assert [p.instruction for p in parser.feed(stream, 0.0)] == [protocol.PING]
+    assert [p.instruction for p in parser.feed(stream, 0.0)] == [Instruction.PING]
     assert [p.packet_id for p in parser.feed(ping[5:], 0.0001)] == [1]
     # A header with an impossible length is skipped, the packet behind it found.
     assert len(parser.feed(b"\xff\xff\xfd\x00\x01\xff\xff" + ping, 0.0002)) == 1
@@ -192,20 +194,21 @@ def test_crc_error_reply_and_broadcast_silence():
     engine = make_engine(xm(1))
     bad = bytearray(hexbytes("FF FF FD 00 01 03 00 01 19 4E"))
     bad[-1] ^= 0xFF
-    assert answer(engine, bytes(bad)) == [protocol.status_packet(1, protocol.CRC_ERROR)]
+    assert answer(engine, bytes(bad)) == [protocol.status_packet(1, StatusError.CRC_ERROR)]
     assert answer(engine, protocol.instruction_packet(1, 0x77)) == [
-        protocol.status_packet(1, protocol.INSTRUCTION_ERROR)]
+        protocol.status_packet(1, StatusError.INSTRUCTION_ERROR)]
     # Broadcast Write gets no reply; a packet for another ID neither.
-    assert answer(engine, protocol.instruction_packet(0xFE, protocol.WRITE, b"\x41\x00\x01")) == []
+    led_on = protocol.instruction_packet(0xFE, Instruction.WRITE, b"\x41\x00\x01")
+    assert answer(engine, led_on) == []
     assert engine.servo(1).get("LED") == 1
-    assert answer(engine, protocol.instruction_packet(9, protocol.PING)) == []
+    assert answer(engine, protocol.instruction_packet(9, Instruction.PING)) == []
 
 
 def test_status_return_level():
     engine = make_engine(xm(1, registers={"Status Return Level": 0}))
-    read = protocol.instruction_packet(1, protocol.READ, b"\x84\x00\x04\x00")
-    write = protocol.instruction_packet(1, protocol.WRITE, b"\x41\x00\x01")
-    assert len(answer(engine, protocol.instruction_packet(1, protocol.PING))) == 1
+    read = protocol.instruction_packet(1, Instruction.READ, b"\x84\x00\x04\x00")
+    write = protocol.instruction_packet(1, Instruction.WRITE, b"\x41\x00\x01")
+    assert len(answer(engine, protocol.instruction_packet(1, Instruction.PING))) == 1
     assert answer(engine, read) == [] and answer(engine, write) == []
     engine.servo(1).set("Status Return Level", 1)
     assert len(answer(engine, read)) == 1 and answer(engine, write) == []
@@ -216,21 +219,21 @@ def test_status_return_level():
 def test_alert_bit_while_hardware_error_latched():
     engine = make_engine(xm(1))
     engine.servo(1).latch_hardware_error(0x20)
-    (reply,) = answer(engine, protocol.instruction_packet(1, protocol.PING))
-    assert reply[8] == protocol.ALERT
-    answer(engine, protocol.instruction_packet(1, protocol.REBOOT))
-    (reply,) = answer(engine, protocol.instruction_packet(1, protocol.PING))
+    (reply,) = answer(engine, protocol.instruction_packet(1, Instruction.PING))
+    assert reply[8] == STATUS_ALERT
+    answer(engine, protocol.instruction_packet(1, Instruction.REBOOT))
+    (reply,) = answer(engine, protocol.instruction_packet(1, Instruction.PING))
     assert reply[8] == 0
 
 
 def test_fast_sync_read_needs_firmware_and_stops_at_a_missing_servo():
     old = config.SimServoSettings(1, XM, firmware=44)
     assert answer(make_engine(old), protocol.instruction_packet(
-        0xFE, protocol.FAST_SYNC_READ, b"\x84\x00\x04\x00\x01")) == []
+        0xFE, Instruction.FAST_SYNC_READ, b"\x84\x00\x04\x00\x01")) == []
     engine = make_engine(xm(1, position_ticks=5), xm(2))
     engine.servos[0].firmware = engine.servos[1].firmware = 52
     (reply,) = answer(engine, protocol.instruction_packet(
-        0xFE, protocol.FAST_SYNC_READ, b"\x84\x00\x04\x00\x01\x09\x02"))
+        0xFE, Instruction.FAST_SYNC_READ, b"\x84\x00\x04\x00\x01\x09\x02"))
     # Header says three servos; only ID 1's part arrives (ID 9 is absent): truncated.
     assert reply[4:7] == bytes([0xFE, 1 + 3 * 8, 0]) and len(reply) == 8 + 8
     assert reply[8:14] == bytes([0, 1, 5, 0, 0, 0])

@@ -13,11 +13,10 @@ import math
 
 import pytest
 
+from boresight.codes import STATUS_ALERT, HardwareError, StatusError
 from boresight.servo_models import MODELS, VELOCITY_UNIT_RPM, model_by_name
-from boresight.sim import protocol
 from boresight.sim.servo import (
     IN_POSITION,
-    OVERLOAD_ERROR,
     PROFILE_ONGOING,
     Servo,
     evaluate_profile,
@@ -84,8 +83,8 @@ def test_defaults_from_the_emanual(model):
 def test_eeprom_is_locked_while_torque_is_on():
     servo, _ = make_servo()
     assert write(servo, "Torque Enable", 1) == 0
-    assert write(servo, "ID", 7) == protocol.ACCESS_ERROR
-    assert write(servo, "Operating Mode", 4) == protocol.ACCESS_ERROR
+    assert write(servo, "ID", 7) == StatusError.ACCESS_ERROR
+    assert write(servo, "Operating Mode", 4) == StatusError.ACCESS_ERROR
     assert write(servo, "Torque Enable", 0) == 0
     assert write(servo, "ID", 7) == 0 and servo.id == 7
 
@@ -93,38 +92,38 @@ def test_eeprom_is_locked_while_torque_is_on():
 def test_read_only_items_and_undefined_addresses_reject_writes():
     servo, _ = make_servo()
     for name in ("Present Position", "Model Number", "Moving", "Hardware Error Status"):
-        assert write(servo, name, 1) == protocol.ACCESS_ERROR
-    assert servo.write(14, b"\x00") == protocol.ACCESS_ERROR  # a gap in the table
-    assert servo.write(len(servo.memory) - 1, b"\0\0") == protocol.ACCESS_ERROR
+        assert write(servo, name, 1) == StatusError.ACCESS_ERROR
+    assert servo.write(14, b"\x00") == StatusError.ACCESS_ERROR  # a gap in the table
+    assert servo.write(len(servo.memory) - 1, b"\0\0") == StatusError.ACCESS_ERROR
 
 
 def test_writes_must_cover_whole_items():
     servo, _ = make_servo()
     goal = addr(servo, "Goal Position")
-    assert servo.write(goal, b"\x00\x02") == protocol.DATA_LENGTH_ERROR
-    assert servo.write(goal + 2, b"\x00\x00") == protocol.DATA_LENGTH_ERROR
+    assert servo.write(goal, b"\x00\x02") == StatusError.DATA_LENGTH_ERROR
+    assert servo.write(goal + 2, b"\x00\x00") == StatusError.DATA_LENGTH_ERROR
     assert servo.get("Goal Position") == 2048
 
 
 def test_goal_outside_position_limits_is_rejected_not_clamped():
     servo, _ = make_servo(**{"Min Position Limit": 1000, "Max Position Limit": 3000})
     write(servo, "Torque Enable", 1)
-    assert write(servo, "Goal Position", 3001) == protocol.DATA_LIMIT_ERROR
-    assert write(servo, "Goal Position", 999) == protocol.DATA_LIMIT_ERROR
+    assert write(servo, "Goal Position", 3001) == StatusError.DATA_LIMIT_ERROR
+    assert write(servo, "Goal Position", 999) == StatusError.DATA_LIMIT_ERROR
     assert servo.get("Goal Position") == 2048 and servo.goal_log == []
     assert write(servo, "Goal Position", 3000) == 0 and servo.goal_log == [3000]
-    assert write(servo, "Profile Velocity", 40000) == protocol.DATA_RANGE_ERROR
-    assert write(servo, "Goal Velocity", 266) == protocol.DATA_LIMIT_ERROR
+    assert write(servo, "Profile Velocity", 40000) == StatusError.DATA_RANGE_ERROR
+    assert write(servo, "Goal Velocity", 266) == StatusError.DATA_LIMIT_ERROR
     write(servo, "Torque Enable", 0)
-    assert write(servo, "Operating Mode", 2) == protocol.DATA_RANGE_ERROR
-    assert write(servo, "ID", 253) == protocol.DATA_RANGE_ERROR
+    assert write(servo, "Operating Mode", 2) == StatusError.DATA_RANGE_ERROR
+    assert write(servo, "ID", 253) == StatusError.DATA_RANGE_ERROR
 
 
 def test_a_write_is_all_or_nothing():
     servo, _ = make_servo()
     start = addr(servo, "Profile Acceleration")
     data = u32(50) + u32(100) + u32(5000)  # Profile Acceleration, Velocity, Goal (bad)
-    assert servo.write(start, data) == protocol.DATA_LIMIT_ERROR
+    assert servo.write(start, data) == StatusError.DATA_LIMIT_ERROR
     assert servo.get("Profile Acceleration") == 0 and servo.get("Profile Velocity") == 0
     # A goal valid only under the limits written in the same packet is checked against them.
     assert servo.write(start, u32(50) + u32(100) + u32(3000)) == 0
@@ -135,8 +134,8 @@ def test_hardware_error_latches_torque_off_and_alert_until_reboot():
     servo, clock = make_servo()
     write(servo, "Torque Enable", 1)
     write(servo, "LED", 1)
-    servo.latch_hardware_error(OVERLOAD_ERROR)
-    assert servo.get("Torque Enable") == 0 and servo.error_byte() == protocol.ALERT
+    servo.latch_hardware_error(HardwareError.OVERLOAD)
+    assert servo.get("Torque Enable") == 0 and servo.error_byte() == STATUS_ALERT
     assert write(servo, "Torque Enable", 1) == 0 and servo.get("Torque Enable") == 0
     assert write(servo, "Goal Position", 3000) == 0
     clock.t_s += 1.0
@@ -152,7 +151,7 @@ def test_input_voltage_error_alerts_but_keeps_torque_by_default():
     servo, _ = make_servo()
     write(servo, "Torque Enable", 1)
     servo.latch_hardware_error(0x01)  # not in the default Shutdown (52)
-    assert servo.torque_on and servo.error_byte(protocol.DATA_LIMIT_ERROR) == 0x86
+    assert servo.torque_on and servo.error_byte(StatusError.DATA_LIMIT_ERROR) == 0x86
 
 
 def test_reboot_keeps_eeprom_and_resets_ram():
@@ -258,18 +257,18 @@ def test_extended_position_mode_and_clear():
     servo, clock = make_servo(**{"Operating Mode": 4})
     write(servo, "Torque Enable", 1)
     assert write(servo, "Goal Position", 2048 + 3 * 4096) == 0
-    assert write(servo, "Goal Position", 2_000_000) == protocol.DATA_RANGE_ERROR
+    assert write(servo, "Goal Position", 2_000_000) == StatusError.DATA_RANGE_ERROR
     clock.t_s += 0.1
-    assert servo.clear(bytes([1, 0x44, 0x58, 0x4C, 0x22])) == protocol.RESULT_FAIL  # moving
+    assert servo.clear(bytes([1, 0x44, 0x58, 0x4C, 0x22])) == StatusError.RESULT_FAIL  # moving
     time_to_goal_s(servo, clock, step_s=1e-3)
     assert servo.get("Present Position") == 2048 + 3 * 4096
-    assert servo.clear(b"\x01\x00") == protocol.DATA_RANGE_ERROR
+    assert servo.clear(b"\x01\x00") == StatusError.DATA_RANGE_ERROR
     assert servo.clear(bytes([1, 0x44, 0x58, 0x4C, 0x22])) == 0
     assert servo.get("Present Position") == 2048
     # Position mode rejects the same goal.
     servo, _ = make_servo()
     write(servo, "Torque Enable", 1)
-    assert write(servo, "Goal Position", 2048 + 4096) == protocol.DATA_LIMIT_ERROR
+    assert write(servo, "Goal Position", 2048 + 4096) == StatusError.DATA_LIMIT_ERROR
 
 
 def test_a_new_goal_mid_move_continues_smoothly():
@@ -312,7 +311,7 @@ def test_indirect_addresses_map_data_to_any_item():
     assert servo.write(data, u32(3000)) == 0
     assert servo.get("Goal Position") == 3000 and servo.goal_log == [3000]
     assert servo.read(data, 4) == (0, u32(3000))
-    assert servo.write(data, u32(9000)) == protocol.DATA_LIMIT_ERROR
+    assert servo.write(data, u32(9000)) == StatusError.DATA_LIMIT_ERROR
 
 
 def test_realtime_tick_counts_ms():

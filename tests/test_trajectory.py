@@ -13,12 +13,13 @@ from boresight import config, geometry, trajectory
 from boresight.errors import BoresightError
 from boresight.kinematics import PanTilt
 from boresight.trajectory import minimum_jerk, plan_move, trapezoid, trapezoid_timing
+from boresight.unit import pantilt_from_settings
 
 DT_S = 1e-3
 SPEED_TOL = 1.002     # finite differences of dense samples vs the limits
 ACCEL_TOL = 1.01
 
-DEFAULT = PanTilt.from_settings(config.load(None))
+DEFAULT = pantilt_from_settings(config.load(None))
 # Tilt up to 89.5 deg: the pan speed per unit boresight speed reaches 1/sin(0.5 deg).
 WIDE = PanTilt(world_from_mount=geometry.transform_from(geometry.matrix_from_rpy([0.1, -0.2, 0.7]),
                                                         [0.3, -0.1, 1.2]),

@@ -34,6 +34,7 @@ import dynamixel_sdk as sdk
 import numpy as np
 
 from boresight import config, dynamixel
+from boresight.codes import BROADCAST_ID, Instruction
 from boresight.servo_models import model_by_name
 from boresight.sim import VirtualBus, protocol
 
@@ -54,9 +55,9 @@ def sim_settings(timing: str, servo_ids=SERVO_IDS) -> config.SimSettings:
 def cycle_bytes(n_servos: int, fast: bool) -> int:
     """Bytes on the wire of one cycle: sync write, sync read request, the replies."""
     sync_write = protocol.instruction_packet(
-        protocol.BROADCAST_ID, protocol.SYNC_WRITE, bytes(4 + n_servos * (1 + GOAL.size)))
+        BROADCAST_ID, Instruction.SYNC_WRITE, bytes(4 + n_servos * (1 + GOAL.size)))
     sync_read = protocol.instruction_packet(
-        protocol.BROADCAST_ID, protocol.FAST_SYNC_READ if fast else protocol.SYNC_READ,
+        BROADCAST_ID, Instruction.FAST_SYNC_READ if fast else Instruction.SYNC_READ,
         bytes(4 + n_servos))
     if fast:  # one status packet: header, then error, id, data, crc per servo
         replies = 8 + n_servos * (4 + PRESENT.size)

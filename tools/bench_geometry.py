@@ -34,6 +34,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from boresight import config, geometry, trajectory
 from boresight.kinematics import PanTilt
+from boresight.unit import pantilt_from_settings
 
 BATCH = 1_000_000
 
@@ -100,7 +101,7 @@ def bench_slerp(rng: np.random.Generator, repeat: int) -> bool:
 
 
 def bench_plan(settings: config.Settings, rng: np.random.Generator, count: int = 60) -> None:
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     limits = dict(joint_speed_rad_s=[j.max_speed_rad_s for j in settings.joints],
                   joint_accel_rad_s2=[j.max_accel_rad_s2 for j in settings.joints],
                   speed_rad_s=settings.motion.speed_rad_s,
@@ -135,7 +136,7 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=7, help="repeats per figure (best taken)")
     args = parser.parse_args()
     settings = config.load()
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     rng = np.random.default_rng(2)
     # Beyond the default unit: a tilted mount, a lateral offset and pan limits
     # over a full turn take the solver's general paths (figure for information).

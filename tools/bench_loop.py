@@ -38,12 +38,13 @@ from pathlib import Path
 import numpy as np
 
 from boresight import config
+from boresight.codes import Instruction
 from boresight.controller import Controller, Ticker
 from boresight.dynamixel import Driver
-from boresight.kinematics import PanTilt
 from boresight.sim import protocol
 from boresight.sim.engine import Engine
 from boresight.telemetry import TickLog, TickRecord
+from boresight.unit import pantilt_from_settings
 
 FREE_RUN_HZ = 100_000.0  # far above any reachable rate: every tick runs back to back
 SUSTAINED_OVERRUN_FRACTION = 0.01
@@ -90,7 +91,7 @@ def run_rate(timing: str, rate_hz: float, seconds: float):
     Returns (loop stats, the timed driver, wire time of one tick's packets s, wall s).
     """
     settings = packaged_settings(timing, rate_hz)
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     with Driver(settings, port="sim") as driver:
         Controller(settings, driver, pantilt).aim(np.radians([-60.0, -30.0]))
         timed = TimedDriver(driver)
@@ -110,7 +111,7 @@ def tick_wire_time_s(settings: config.Settings, instructions) -> float:
     (computed by a local engine of the same servos) and their return delay."""
     engine = Engine(settings.sim, settings.bus.baud)
     total_s = 0.0
-    for kind in ((protocol.SYNC_WRITE,), (protocol.FAST_SYNC_READ, protocol.SYNC_READ)):
+    for kind in ((Instruction.SYNC_WRITE,), (Instruction.FAST_SYNC_READ, Instruction.SYNC_READ)):
         _, packet_id, instruction, params = next(
             entry for entry in reversed(instructions) if entry[2] in kind)
         wire = protocol.instruction_packet(packet_id, instruction, params)

@@ -18,7 +18,7 @@ import signal
 import sys
 
 from boresight import __version__
-from boresight.errors import BoresightError
+from boresight.errors import BoresightError, UsageError
 
 #: The modules under boresight.commands, in the order their verbs appear in --help.
 VERB_MODULES = ("solve", "aim", "run", "servos", "sim")
@@ -27,10 +27,6 @@ EXIT_ERROR = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
-
-
-class UsageError(Exception):
-    """Bad command-line usage (exit 2)."""
 
 
 class Terminated(KeyboardInterrupt):

@@ -21,6 +21,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from boresight.codes import baud_register_for
 from boresight.errors import ConfigError
 from boresight.servo_models import ServoModel, model_by_name
 
@@ -541,20 +542,6 @@ def _controller(t: _Table) -> ControllerSettings:
     )
     t.done()
     return settings
-
-
-# Baud Rate register values of the X series (e-Manual) -> bit/s.
-BAUD_REGISTER = {0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000,
-                 6: 4_000_000, 7: 4_500_000}
-
-
-def baud_register_for(baud: int) -> int:
-    """The Baud Rate register value for ``baud`` bit/s; ``ConfigError`` if none."""
-    for register, rate in BAUD_REGISTER.items():
-        if rate == baud:
-            return register
-    raise ConfigError(f"no Dynamixel Baud Rate register value for {baud} bit/s; "
-                      f"use one of {sorted(BAUD_REGISTER.values())}")
 
 
 def _sim_servo(t: _Table) -> SimServoSettings:

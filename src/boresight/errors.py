@@ -3,6 +3,7 @@
 ::
 
     BoresightError
+    ├── UsageError (ValueError)         bad command-line usage (exit 2)
     ├── ConfigError (ValueError)        file, key and what was wrong
     ├── GeometryError (ValueError)      degenerate input: eye == target, NaN
     ├── UnreachableTarget (ValueError)  outside joint limits; says by how much
@@ -20,6 +21,10 @@ from __future__ import annotations
 
 class BoresightError(Exception):
     """Base of every error boresight raises on purpose."""
+
+
+class UsageError(BoresightError, ValueError):
+    """Bad command-line usage: the CLI exits 2 and points to ``--help``."""
 
 
 class ConfigError(BoresightError, ValueError):

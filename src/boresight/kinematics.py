@@ -38,7 +38,7 @@ from functools import cached_property
 
 import numpy as np
 
-from boresight import config, geometry
+from boresight import geometry
 from boresight.errors import GeometryError, UnreachableTarget
 
 TWO_PI = 2.0 * math.pi
@@ -158,19 +158,6 @@ class PanTilt:
                            _vector(self.boresight_in_tilt, "boresight_in_tilt", 3))
         object.__setattr__(self, "pan_limits", _limits(self.pan_limits, "pan_limits"))
         object.__setattr__(self, "tilt_limits", _limits(self.tilt_limits, "tilt_limits"))
-
-    @classmethod
-    def from_settings(cls, settings: config.Settings) -> PanTilt:
-        """The unit a config describes (``[mount]`` and the joints' limits)."""
-        mount = settings.mount
-        return cls(
-            world_from_mount=geometry.transform_from(geometry.matrix_from_rpy(mount.rpy_rad),
-                                                     mount.position_m),
-            tilt_axis_in_pan=np.array(mount.tilt_axis_in_pan_m),
-            boresight_in_tilt=np.array(mount.boresight_in_tilt_m),
-            pan_limits=settings.pan.limits_rad,
-            tilt_limits=settings.tilt.limits_rad,
-        )
 
     # -- forward kinematics ------------------------------------------------------------
 

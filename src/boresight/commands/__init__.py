@@ -1,17 +1,15 @@
 """The verbs of the ``boresight`` command line, one module per group of verbs.
 
-Shared helpers for them live here: argument types, settings, output, and
-opening the unit (driver, controller and tick log) for the verbs that move it.
+Shared helpers for them live here: argument types, settings, output and the
+options of the verbs that move the unit (which :func:`boresight.unit.open_unit` opens).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import sys
-from collections.abc import Iterator
 from typing import Any
 
 from boresight import config
@@ -48,25 +46,6 @@ def unit_options() -> argparse.ArgumentParser:
                         help="serial port, or 'sim' for the virtual bus (default: bus.port)")
     parser.add_argument("--log", metavar="F.csv", help="write one CSV row per controller tick")
     return parser
-
-
-@contextlib.contextmanager
-def open_unit(args: argparse.Namespace, settings: config.Settings, pantilt,
-              log_path: str | None = None) -> Iterator[Any]:
-    """A :class:`~boresight.controller.Controller` on the unit at ``args.port``,
-    logging to ``log_path`` (if given).
-
-    On every exit path (errors, Ctrl-C included) the driver applies the torque
-    policy and closes, then the log is flushed and closed.
-    """
-    from boresight.controller import Controller
-    from boresight.dynamixel import Driver
-    from boresight.telemetry import TickLog
-
-    with contextlib.ExitStack() as stack:
-        log = stack.enter_context(TickLog(log_path)) if log_path else None
-        driver = stack.enter_context(Driver(settings, port=args.port))
-        yield Controller(settings, driver, pantilt, log=log)
 
 
 def report_not_settled(args: argparse.Namespace, settings: config.Settings,

@@ -23,19 +23,18 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 
 from boresight import geometry
-from boresight.cli import UsageError
 from boresight.commands import (
     emit,
     finite_float,
     load_settings,
-    open_unit,
     report_not_settled,
     unit_options,
 )
 from boresight.config import PROFILES
 from boresight.controller import AimResult, Controller, polled
-from boresight.errors import BoresightError
+from boresight.errors import BoresightError, UsageError
 from boresight.kinematics import PanTilt
+from boresight.unit import open_unit, pantilt_from_settings
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
@@ -215,7 +214,8 @@ def parse_target(text: str) -> np.ndarray:
 def _with_controller(args: argparse.Namespace, job) -> int:
     """Open the log and the driver, run ``job(controller)``, print the result."""
     settings = load_settings(args)
-    with open_unit(args, settings, PanTilt.from_settings(settings), args.log) as controller:
+    with open_unit(settings, pantilt_from_settings(settings), args.port,
+                   args.log) as controller:
         result = job(controller)
     emit(args, result.as_dict(), result_text(result))
     return 0 if result.settled else report_not_settled(args, settings)

@@ -10,9 +10,9 @@ import tempfile
 import time
 
 from boresight import plot, script
-from boresight.cli import UsageError
-from boresight.commands import emit, load_settings, open_unit, report_not_settled, unit_options
-from boresight.kinematics import PanTilt
+from boresight.commands import emit, load_settings, report_not_settled, unit_options
+from boresight.errors import UsageError
+from boresight.unit import open_unit, pantilt_from_settings
 
 #: Show progress on a terminal only for runs planned longer than this, s.
 PROGRESS_AFTER_S = 2.0
@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("boresight run: --dry-run moves nothing, so it writes no --log or --plot")
     settings = load_settings(args)
     steps = script.load(args.script)
-    pantilt = PanTilt.from_settings(settings)
+    pantilt = pantilt_from_settings(settings)
     if args.dry_run:
         planned = script.plan(steps, settings, pantilt)
         emit(args, planned.to_dict(), planned.describe())
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_on_unit(args, settings, steps: script.Script, pantilt, log_path: str | None):
     """Connect, plan from where the unit points, and run; the log closes on every exit."""
     with contextlib.ExitStack() as stack:
-        controller = stack.enter_context(open_unit(args, settings, pantilt, log_path))
+        controller = stack.enter_context(open_unit(settings, pantilt, args.port, log_path))
         planned = script.plan(steps, settings, pantilt, start_rad=controller.commanded_rad)
         progress = None
         if (not args.json and sys.stdout.isatty()

@@ -8,6 +8,7 @@ import signal
 import threading
 
 from boresight import config
+from boresight.codes import baud_register_for
 from boresight.commands import emit, load_settings
 from boresight.errors import BusError, ConfigError
 from boresight.sim import VirtualBus
@@ -51,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     settings = load_settings(args)
     sim = sim_settings_from(args, settings)
     baud = settings.bus.baud if args.baud is None else args.baud
-    config.baud_register_for(baud)
+    baud_register_for(baud)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}

@@ -9,7 +9,7 @@ import numpy as np
 
 from boresight import geometry
 from boresight.commands import emit, finite_float, load_settings
-from boresight.kinematics import PanTilt
+from boresight.unit import pantilt_from_settings
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
@@ -37,7 +37,7 @@ def _row(values) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Solve the target of ``args`` and print the result."""
-    pantilt = PanTilt.from_settings(load_settings(args))
+    pantilt = pantilt_from_settings(load_settings(args))
     target = np.array([args.x, args.y, args.z])
     near = None if args.near is None else np.radians(args.near)
     if args.clamp:

@@ -41,7 +41,8 @@ import traceback
 import tty
 from typing import Any
 
-from boresight.config import FaultSettings, SimSettings, baud_register_for
+from boresight.codes import baud_register_for
+from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
 from boresight.sim import protocol
 from boresight.sim.engine import Engine

@@ -14,7 +14,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from boresight.config import FaultSettings, SimSettings, baud_register_for
+from boresight.codes import BROADCAST_ID, Instruction, StatusError, baud_register_for
+from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
 from boresight.sim import protocol
 from boresight.sim.protocol import Packet
@@ -134,11 +135,11 @@ class Engine:
         by_id = {s.id: s for s in servos}
         target = by_id.get(packet.packet_id)
         if not packet.crc_ok:
-            return self._status(target, protocol.CRC_ERROR) if target else []
+            return self._status(target, StatusError.CRC_ERROR) if target else []
         handler = _HANDLERS.get(packet.instruction)
         if handler is None:
-            return self._status(target, protocol.INSTRUCTION_ERROR) if target else []
-        if packet.packet_id != protocol.BROADCAST_ID and target is None:
+            return self._status(target, StatusError.INSTRUCTION_ERROR) if target else []
+        if packet.packet_id != BROADCAST_ID and target is None:
             return []
         return handler(self, packet, target, by_id)
 
@@ -168,7 +169,7 @@ class Engine:
         if target is None:
             return []
         if len(packet.params) != 4:
-            return self._status(target, protocol.DATA_LENGTH_ERROR, level=1)
+            return self._status(target, StatusError.DATA_LENGTH_ERROR, level=1)
         address, length = _u16(packet.params, 0), _u16(packet.params, 2)
         error, data = target.read(address, length)
         return self._status(target, error, data, level=1)
@@ -182,7 +183,7 @@ class Engine:
     def _each(self, packet: Packet, target: Servo | None, by_id: dict[int, Servo], method):
         """Write/Reg Write ``address, data...`` on the target, or silently on all (broadcast)."""
         if len(packet.params) < 3:
-            return self._status(target, protocol.DATA_LENGTH_ERROR) if target else []
+            return self._status(target, StatusError.DATA_LENGTH_ERROR) if target else []
         address, data = _u16(packet.params, 0), packet.params[2:]
         if target is None:
             for servo in by_id.values():
@@ -206,7 +207,7 @@ class Engine:
                     servo.factory_reset(option)
             return []
         if option is None:
-            return self._status(target, protocol.DATA_LENGTH_ERROR)
+            return self._status(target, StatusError.DATA_LENGTH_ERROR)
         replies = self._status(target, 0)  # it answers with its old ID, then resets
         error = target.factory_reset(option)
         return self._status(target, error) if error else replies
@@ -296,8 +297,8 @@ class Engine:
                 s is not None and s.model.fast_read_min_firmware > s.firmware for s in servos):
             return []
         length = 1 + sum(size + 4 for _, _, size in reads)
-        packet = bytearray(protocol.HEADER + bytes([protocol.BROADCAST_ID])
-                           + length.to_bytes(2, "little") + bytes([protocol.STATUS]))
+        packet = bytearray(protocol.HEADER + bytes([BROADCAST_ID])
+                           + length.to_bytes(2, "little") + bytes([Instruction.STATUS]))
         crc = protocol.crc16(packet)
         fault_delay_s = 0.0
         for servo, (_, address, size) in zip(servos, reads, strict=True):
@@ -344,11 +345,12 @@ def _corrupt(data: bytes, rng: random.Random) -> bytes:
 
 
 _HANDLERS = {
-    protocol.PING: Engine._ping, protocol.READ: Engine._read, protocol.WRITE: Engine._write,
-    protocol.REG_WRITE: Engine._reg_write, protocol.ACTION: Engine._action,
-    protocol.FACTORY_RESET: Engine._factory_reset, protocol.REBOOT: Engine._reboot,
-    protocol.CLEAR: Engine._clear, protocol.SYNC_READ: Engine._sync_read,
-    protocol.SYNC_WRITE: Engine._sync_write, protocol.BULK_READ: Engine._bulk_read,
-    protocol.BULK_WRITE: Engine._bulk_write, protocol.FAST_SYNC_READ: Engine._fast_sync_read,
-    protocol.FAST_BULK_READ: Engine._fast_bulk_read,
+    Instruction.PING: Engine._ping, Instruction.READ: Engine._read,
+    Instruction.WRITE: Engine._write,
+    Instruction.REG_WRITE: Engine._reg_write, Instruction.ACTION: Engine._action,
+    Instruction.FACTORY_RESET: Engine._factory_reset, Instruction.REBOOT: Engine._reboot,
+    Instruction.CLEAR: Engine._clear, Instruction.SYNC_READ: Engine._sync_read,
+    Instruction.SYNC_WRITE: Engine._sync_write, Instruction.BULK_READ: Engine._bulk_read,
+    Instruction.BULK_WRITE: Engine._bulk_write, Instruction.FAST_SYNC_READ: Engine._fast_sync_read,
+    Instruction.FAST_BULK_READ: Engine._fast_bulk_read,
 }

@@ -14,35 +14,9 @@ from dataclasses import dataclass
 
 from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 
+from boresight.codes import BROADCAST_ID, Instruction
+
 HEADER = b"\xff\xff\xfd\x00"
-BROADCAST_ID = 0xFE
-MAX_ID = 252
-
-PING = 0x01
-READ = 0x02
-WRITE = 0x03
-REG_WRITE = 0x04
-ACTION = 0x05
-FACTORY_RESET = 0x06
-REBOOT = 0x08
-CLEAR = 0x10
-STATUS = 0x55
-SYNC_READ = 0x82
-SYNC_WRITE = 0x83
-FAST_SYNC_READ = 0x8A
-BULK_READ = 0x92
-BULK_WRITE = 0x93
-FAST_BULK_READ = 0x9A
-
-# Error numbers of the status packet's error byte (bits 0..6), and the alert bit.
-RESULT_FAIL = 0x01
-INSTRUCTION_ERROR = 0x02
-CRC_ERROR = 0x03
-DATA_RANGE_ERROR = 0x04
-DATA_LENGTH_ERROR = 0x05
-DATA_LIMIT_ERROR = 0x06
-ACCESS_ERROR = 0x07
-ALERT = 0x80
 
 #: The e-Manual's byte-to-byte time: a longer gap inside a packet discards it, s.
 BYTE_GAP_S = 1.5e-3
@@ -102,7 +76,7 @@ def instruction_packet(packet_id: int, instruction: int, params: bytes = b"",
 
 def status_packet(servo_id: int, error: int, params: bytes = b"") -> bytes:
     """A status packet (instruction ``0x55``) as a servo sends it, stuffed."""
-    return frame(servo_id, bytes([STATUS, error]) + params)
+    return frame(servo_id, bytes([Instruction.STATUS, error]) + params)
 
 
 def wire_time_s(n_bytes: int, baud: int) -> float:

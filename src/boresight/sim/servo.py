@@ -26,36 +26,30 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from boresight.config import BAUD_REGISTER, SimServoSettings
+from boresight.codes import (
+    BAUD_RATE_BPS,
+    EXTENDED_RANGE_TICKS,
+    MAX_ID,
+    STATUS_ALERT,
+    DriveMode,
+    OperatingMode,
+    StatusError,
+)
+from boresight.config import SimServoSettings
 from boresight.servo_models import (
     ACCELERATION_UNIT_RPM2,
     VELOCITY_UNIT_RPM,
     ControlItem,
     ServoModel,
 )
-from boresight.sim import protocol
 
 #: Addresses below this are the EEPROM area, write-locked while torque is on.
 EEPROM_END = 64
-
-# Hardware Error Status bits (e-Manual).
-INPUT_VOLTAGE_ERROR = 0x01
-OVERHEATING_ERROR = 0x04
-ENCODER_ERROR = 0x08
-ELECTRICAL_SHOCK_ERROR = 0x10
-OVERLOAD_ERROR = 0x20
 
 # Moving Status bits and profile types (e-Manual).
 IN_POSITION = 0x01
 PROFILE_ONGOING = 0x02
 PROFILE_STEP, PROFILE_RECTANGLE, PROFILE_TRIANGLE, PROFILE_TRAPEZOID = 0, 1, 2, 3
-
-POSITION_MODE = 3
-EXTENDED_POSITION_MODE = 4
-#: Drive Mode bit that selects the time-based profile.
-TIME_BASED_PROFILE = 0x04
-#: Extended position mode range, ticks (e-Manual: -256 .. 256 rev).
-EXTENDED_RANGE_TICKS = 1_048_575
 
 FACTORY_RESET_ALL = 0xFF
 FACTORY_RESET_KEEP_ID = 0x01
@@ -109,7 +103,7 @@ _LIMITED_BY = {"Goal Velocity": "Velocity Limit", "Goal PWM": "PWM Limit",
 # their size allows; limits that depend on other registers are checked in
 # Servo._limit_error (Data Limit Error).
 _RANGES = {
-    "ID": (0, protocol.MAX_ID), "Baud Rate": (min(BAUD_REGISTER), max(BAUD_REGISTER)),
+    "ID": (0, MAX_ID), "Baud Rate": (min(BAUD_RATE_BPS), max(BAUD_RATE_BPS)),
     "Return Delay Time": (0, 254), "Drive Mode": (0, 13), "Secondary(Shadow) ID": (0, 255),
     "Protocol Type": (1, 2), "Homing Offset": (-1_044_479, 1_044_479),
     "Moving Threshold": (0, 1023), "Temperature Limit": (0, 100), "PWM Limit": (0, 885),
@@ -311,7 +305,7 @@ class Servo:
     @property
     def baud(self) -> int:
         """Baud rate the servo listens at, bit/s."""
-        return BAUD_REGISTER.get(self.get("Baud Rate"), 0)
+        return BAUD_RATE_BPS.get(self.get("Baud Rate"), 0)
 
     @property
     def return_delay_s(self) -> float:
@@ -329,7 +323,7 @@ class Servo:
 
     def error_byte(self, error: int = 0) -> int:
         """A status error byte: ``error`` plus the alert bit while a hardware error is latched."""
-        return error | (protocol.ALERT if self.get("Hardware Error Status") else 0)
+        return error | (STATUS_ALERT if self.get("Hardware Error Status") else 0)
 
     def ping_params(self) -> bytes:
         """Model Number (2 bytes) and Firmware Version, as Ping returns them."""
@@ -372,7 +366,7 @@ class Servo:
         """Restart: RAM back to defaults (torque off, errors cleared), EEPROM kept."""
         eeprom = bytes(self.memory[:EEPROM_END])
         position = self._present_ticks()
-        if self.get("Operating Mode") != EXTENDED_POSITION_MODE:
+        if self.get("Operating Mode") != OperatingMode.EXTENDED_POSITION:
             position %= self.model.ticks_per_rev
         indirect = {p: bytes(self.memory[p:p + 2]) for p in self._indirect.values()}
         self._factory_defaults(FACTORY_RESET_ALL, position)
@@ -386,7 +380,7 @@ class Servo:
     def factory_reset(self, option: int) -> int:
         """Factory Reset with ``option`` (0xFF, 0x01, 0x02); returns the error number."""
         if option not in (FACTORY_RESET_ALL, FACTORY_RESET_KEEP_ID, FACTORY_RESET_KEEP_ID_BAUD):
-            return protocol.DATA_RANGE_ERROR
+            return StatusError.DATA_RANGE_ERROR
         self.update()
         self._factory_defaults(option, self._present_ticks())
         self.set("Goal Position", self._present_ticks())
@@ -395,10 +389,10 @@ class Servo:
     def clear(self, params: bytes) -> int:
         """Clear instruction: reset the multi-turn count (only when stopped)."""
         if params != CLEAR_MULTI_TURN:
-            return protocol.DATA_RANGE_ERROR
+            return StatusError.DATA_RANGE_ERROR
         self.update()
         if self._move is not None:
-            return protocol.RESULT_FAIL
+            return StatusError.RESULT_FAIL
         position = self._present_ticks() % self.model.ticks_per_rev
         self._set_position(position)
         self.set("Goal Position", position)
@@ -417,7 +411,7 @@ class Servo:
     def read(self, address: int, length: int) -> tuple[int, bytes]:
         """Read ``length`` bytes from ``address``: ``(error number, data)``."""
         if length < 1 or address < 0 or address + length > len(self.memory):
-            return protocol.ACCESS_ERROR, b""
+            return StatusError.ACCESS_ERROR, b""
         self.update()
         return 0, bytes(self.memory[self._resolve(a)] for a in range(address, address + length))
 
@@ -432,7 +426,7 @@ class Servo:
     def check_write(self, address: int, data: bytes) -> int:
         """The error number writing ``data`` at ``address`` would give (0: accepted)."""
         if not data or address < 0 or address + len(data) > len(self.memory):
-            return protocol.ACCESS_ERROR
+            return StatusError.ACCESS_ERROR
         targets = [self._resolve(a) for a in range(address, address + len(data))]
         for start, chunk in _runs(targets, data):
             error = self._check_run(start, chunk)
@@ -446,14 +440,14 @@ class Servo:
         while position < end:
             owner = self._owner.get(position)
             if owner is None:
-                return protocol.ACCESS_ERROR
+                return StatusError.ACCESS_ERROR
             item_address, size, name = owner
             if item_address != position or item_address + size > end:
-                return protocol.DATA_LENGTH_ERROR
+                return StatusError.DATA_LENGTH_ERROR
             if name in READ_ONLY:
-                return protocol.ACCESS_ERROR
+                return StatusError.ACCESS_ERROR
             if item_address < EEPROM_END and self.torque_on:
-                return protocol.ACCESS_ERROR
+                return StatusError.ACCESS_ERROR
             value = self._value(name, data[position - address:position - address + size])
             error = self._range_error(name, value) or self._limit_error(name, value, address,
                                                                          data)
@@ -465,17 +459,17 @@ class Servo:
     def _range_error(self, name: str, value: int) -> int:
         low_high = _RANGES.get(name)
         if name == "Operating Mode":
-            allowed = {1, POSITION_MODE, EXTENDED_POSITION_MODE, 16}
+            allowed = set(OperatingMode)
             if self.has("Goal Current"):
                 allowed |= {0, 5}
-            return 0 if value in allowed else protocol.DATA_RANGE_ERROR
+            return 0 if value in allowed else StatusError.DATA_RANGE_ERROR
         if name == "Max Voltage Limit" or name == "Min Voltage Limit":
             defaults = {**_DEFAULTS, **_MODEL_DEFAULTS.get(self.model.name, {})}
             low_high = (defaults["Min Voltage Limit"], defaults["Max Voltage Limit"])
         if name.startswith("Indirect Address"):
             low_high = (EEPROM_END, len(self.memory) - 1)
         if low_high and not low_high[0] <= value <= low_high[1]:
-            return protocol.DATA_RANGE_ERROR
+            return StatusError.DATA_RANGE_ERROR
         return 0
 
     def _pending(self, name: str, address: int, data: bytes) -> int:
@@ -489,15 +483,15 @@ class Servo:
     def _limit_error(self, name: str, value: int, address: int, data: bytes) -> int:
         if name == "Goal Position":
             mode = self._pending("Operating Mode", address, data)
-            if mode == EXTENDED_POSITION_MODE:
+            if mode == OperatingMode.EXTENDED_POSITION:
                 if abs(value) > EXTENDED_RANGE_TICKS:
-                    return protocol.DATA_RANGE_ERROR
+                    return StatusError.DATA_RANGE_ERROR
             elif not (self._pending("Min Position Limit", address, data) <= value
                       <= self._pending("Max Position Limit", address, data)):
-                return protocol.DATA_LIMIT_ERROR
+                return StatusError.DATA_LIMIT_ERROR
         elif name in _LIMITED_BY and abs(value) > self._pending(_LIMITED_BY[name], address,
                                                                  data):
-            return protocol.DATA_LIMIT_ERROR
+            return StatusError.DATA_LIMIT_ERROR
         return 0
 
     def write(self, address: int, data: bytes) -> int:
@@ -545,7 +539,7 @@ class Servo:
     def action(self) -> int:
         """Action: apply the registered write (Instruction Error if there is none)."""
         if self._registered is None:
-            return protocol.INSTRUCTION_ERROR
+            return StatusError.INSTRUCTION_ERROR
         address, data = self._registered
         self._registered = None
         self.set("Registered Instruction", 0)
@@ -587,7 +581,7 @@ class Servo:
         cap = self.speed_cap_ticks_s()
         profile_velocity = self.get("Profile Velocity")
         profile_accel = self.get("Profile Acceleration")
-        if self.get("Drive Mode") & TIME_BASED_PROFILE and profile_velocity > 0:
+        if self.get("Drive Mode") & DriveMode.TIME_BASED_PROFILE and profile_velocity > 0:
             total_s = profile_velocity / 1000.0
             accel_s = min(profile_accel, profile_velocity // 2) / 1000.0
             peak = abs(distance) / (total_s - accel_s)
