@@ -7,6 +7,11 @@ Errors from the :mod:`boresight.errors` tree print as one line on stderr and
 exit 1; usage errors exit 2; Ctrl-C exits 130 and SIGTERM 143,
 both through the same clean-up (torque policy, log flush); a closed stdout pipe
 exits 1 quietly. ``--debug`` shows tracebacks.
+
+Signals are handled from the first line of :func:`main`, verb imports and
+argument parsing included. The first SIGINT or SIGTERM decides the exit code;
+any later one is ignored, so the unwinding it started (torque policy, log
+flush) always completes.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import signal
 import sys
 
@@ -33,12 +39,31 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C so every exit path (torque policy, log flush) runs."""
 
 
-def _raise_terminated(signum, frame):
-    raise Terminated
+class _FirstSignal:
+    """SIGINT/SIGTERM handler: the first signal raises (KeyboardInterrupt or
+    :class:`Terminated`), later ones are ignored so the unwinding completes."""
+
+    def __init__(self):
+        self.signum: int | None = None
+
+    def __call__(self, signum, frame):
+        if self.signum is not None:
+            return
+        self.signum = signum
+        raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+
+
+#: A negative number, exponent form included (argparse's own pattern misses ``-1e1``).
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser that raises instead of exiting, so ``main`` decides."""
+    """An ArgumentParser that raises instead of exiting, so ``main`` decides, and
+    takes ``-1e1`` for a number, not an option."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str):
         raise UsageError(f"{self.prog}: {message}")
@@ -64,12 +89,31 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``boresight`` with ``argv`` (default ``sys.argv[1:]``); return the exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    handler = _FirstSignal()
+    previous = {signum: signal.signal(signum, handler)
+                for signum in (signal.SIGINT, signal.SIGTERM)}
+    verb = "boresight"
     try:
-        args = build_parser().parse_args(argv)
-    except UsageError as error:
-        print(f"{error} (see --help)", file=sys.stderr)
-        return EXIT_USAGE
-    previous_sigterm = signal.signal(signal.SIGTERM, _raise_terminated)
+        try:
+            args = build_parser().parse_args(argv)
+        except UsageError as error:
+            print(f"{error} (see --help)", file=sys.stderr)
+            return EXIT_USAGE
+        verb = f"boresight {args.verb}"
+        return _run(args)
+    except Terminated:
+        print(f"{verb}: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
+    except KeyboardInterrupt:
+        print(f"{verb}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Run the parsed verb; errors become one line and an exit code."""
     try:
         return int(args.func(args) or 0)
     except UsageError as error:
@@ -82,19 +126,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"boresight {args.verb}: error: {error}", file=sys.stderr)
         return EXIT_ERROR
-    except Terminated:
-        print(f"boresight {args.verb}: terminated", file=sys.stderr)
-        return EXIT_TERMINATED
-    except KeyboardInterrupt:
-        print(f"boresight {args.verb}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
     except BrokenPipeError:
         # The reader went away (`boresight ... | head`): stop quietly, and point
         # stdout at devnull so the interpreter's final flush cannot fail again.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_ERROR
-    finally:
-        signal.signal(signal.SIGTERM, previous_sigterm)
 
 
 if __name__ == "__main__":  # pragma: no cover
