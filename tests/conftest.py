@@ -1,12 +1,21 @@
-"""Suite-wide fixtures: every test must close the ports and processes it opened."""
+"""Suite-wide fixtures: every test must close the ports and processes it opened; one
+test runs on every backend (the in-process bus, the pty bus, hardware)."""
 
 from __future__ import annotations
 
 import multiprocessing
 import os
 import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 
+import dynamixel_sdk as sdk
 import pytest
+import serial
+
+from boresight import config
+from boresight.sim import VirtualBus
+from boresight.sim.inprocess import FakeClock, InProcessBus
 
 
 def _open_ttys() -> set[str]:
@@ -54,3 +63,131 @@ def no_leaked_ports_or_processes():
         time.sleep(0.02)
     assert not leaked_ttys, f"test left ports open: {sorted(leaked_ttys)}"
     assert not leaked_kids, f"test left child processes running: {sorted(leaked_kids)}"
+
+
+# -- one test, every backend (python-can's Back2BackTestCase pattern) ---------------------
+
+class HookedPortHandler(sdk.PortHandler):
+    """The SDK's port handler with the driver's two hooks: ``open_serial`` opens the
+    port (default ``serial.Serial``), ``clock_s`` is its clock (default the SDK's);
+    a reply may take ``reply_margin_ms`` past its wire time."""
+
+    def __init__(self, port_name: str, reply_margin_ms: float, *,
+                 open_serial: Callable[..., serial.SerialBase] | None = None,
+                 clock_s: Callable[[], float] | None = None):
+        super().__init__(port_name)
+        self.reply_margin_ms = reply_margin_ms
+        self.open_serial = open_serial or serial.Serial
+        self.clock_s = clock_s
+
+    def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 - the SDK's names
+        if self.is_open:
+            self.closePort()
+        self.ser = self.open_serial(port=self.port_name, baudrate=self.baudrate, bytesize=8,
+                                    timeout=0)
+        self.is_open = True
+        self.ser.reset_input_buffer()
+        self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
+        return True
+
+    def getCurrentTime(self) -> float:  # noqa: N802
+        return super().getCurrentTime() if self.clock_s is None else self.clock_s() * 1000.0
+
+    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = self.tx_time_per_byte * packet_length + self.reply_margin_ms
+
+
+#: Reply allowance of the SDK ports tests open, ms: generous, so a descheduled client
+#: on a loaded machine never misses a reply that is there (a lost one costs this long).
+TEST_REPLY_MARGIN_MS = 100.0
+
+
+@pytest.fixture
+def open_sdk_port() -> Iterator[Callable[..., HookedPortHandler]]:
+    """``open_sdk_port(port_name, baud=1_000_000, *, open_serial=None, clock_s=None,
+    reply_margin_ms=TEST_REPLY_MARGIN_MS)``: an SDK port handler, open; the fixture
+    closes whatever the test left open."""
+    opened: list[HookedPortHandler] = []
+
+    def open_port(port_name: str, baud: int = 1_000_000, *,
+                  reply_margin_ms: float = TEST_REPLY_MARGIN_MS, **hooks) -> HookedPortHandler:
+        port = HookedPortHandler(port_name, reply_margin_ms, **hooks)
+        port.baudrate = baud
+        assert port.openPort()
+        opened.append(port)
+        return port
+
+    yield open_port
+    for port in opened:
+        if port.is_open:
+            port.closePort()
+
+
+@dataclass
+class Backend:
+    """One wire a test runs over.
+
+    Attributes
+    ----------
+    name : str
+        ``"inprocess"``, ``"pty"`` or ``"hardware"``.
+    settings : config.Settings
+        The unit: the test's (``backend_settings``) on a simulator, the config's
+        (``BORESIGHT_CONFIG``) on hardware.
+    port : str
+        The port name to open.
+    bus : InProcessBus or VirtualBus or None
+        The simulator's control API (spy logs, registers, faults); None on hardware.
+    open_serial : callable or None
+        The port handler's hook that opens the port (None: ``serial.Serial``).
+    clock_s : callable () -> float
+        The backend's clock, s (virtual time in process), the port handler's other hook.
+    sleep : callable (float) -> None
+        Sleeps on that clock, s.
+    tolerance_ticks : int
+        How far a servo may stop from its goal (a loaded servo stops short).
+    """
+
+    name: str
+    settings: config.Settings
+    port: str
+    bus: InProcessBus | VirtualBus | None
+    open_serial: Callable[..., serial.SerialBase] | None = None
+    clock_s: Callable[[], float] = time.monotonic
+    sleep: Callable[[float], None] = time.sleep
+    tolerance_ticks: int = 0
+
+    @property
+    def hooks(self) -> dict:
+        """The keyword arguments that plug a port handler into this backend."""
+        return {"open_serial": self.open_serial, "clock_s": self.clock_s}
+
+
+@pytest.fixture
+def backend_settings() -> config.Settings:
+    """The unit the simulated backends emulate (a module overrides it for another)."""
+    return config.from_dict({
+        "joints": {"pan": {"id": 1, "min_deg": -170.0, "max_deg": 170.0},
+                   "tilt": {"id": 2, "min_deg": -60.0, "max_deg": 85.0}},
+        "sim": {"timing": "instant"}}, "test.toml")
+
+
+@pytest.fixture(params=["inprocess", "pty", pytest.param("hardware", marks=pytest.mark.hardware)])
+def backend(request, backend_settings) -> Iterator[Backend]:
+    """Each backend in turn: the in-process bus on a fake clock, the pty bus in its own
+    process, and the adapter ``BORESIGHT_PORT`` names (skipped without it)."""
+    settings = backend_settings
+    if request.param == "inprocess":
+        clock = FakeClock()
+        with InProcessBus(settings.sim, settings.bus.baud, clock) as bus:
+            yield Backend("inprocess", settings, bus.port, bus, bus.open_serial, bus.clock_s,
+                          clock.sleep)
+    elif request.param == "pty":
+        with VirtualBus(settings.sim, settings.bus.baud) as bus:
+            yield Backend("pty", settings, bus.port, bus)
+    else:
+        port = os.environ.get("BORESIGHT_PORT")
+        if not port:
+            pytest.skip("set BORESIGHT_PORT to a Dynamixel adapter to run on hardware")
+        yield Backend("hardware", config.load(), port, None, tolerance_ticks=8)

@@ -1,0 +1,334 @@
+"""The virtual bus in the client's own process, behind a pyserial port.
+
+:class:`InProcessBus` owns an :class:`~boresight.sim.engine.Engine` and a
+:class:`~boresight.sim.wire.WireSchedule` on an injectable clock, and has the
+control API of :class:`~boresight.sim.bus.VirtualBus`.
+:meth:`InProcessBus.open_serial` opens an :class:`InProcessSerial`, a
+``serial.SerialBase`` that the SDK's port handler talks to as to a pty: the bytes
+a client writes become a request when the packet is complete; the replies become
+readable when their time has come on the bus's clock, in the timing of the pty bus
+(``instant`` or ``realistic``, see :mod:`~boresight.sim.wire`). The line speed is
+the port's ``baudrate`` at each write, as the pty bus reads the client's termios:
+servos at another baud do not answer. One port is open at a time (a second open
+fails with ``EBUSY``, as the driver's lock on a real port makes it).
+
+On a :class:`FakeClock` nothing ever waits in real time. A poll of the port (a
+read, ``in_waiting``) that finds no byte due moves the clock to when the next
+reply is due, or on by :data:`EMPTY_POLL_S` when none is coming: the SDK's
+busy-wait for a reply ends exactly at the reply's time, and its timeout for a
+lost one runs out in virtual time, deterministic and fast. On a real clock a
+poll with ``timeout=0`` (the SDK's) returns at once, as on a pty.
+"""
+
+from __future__ import annotations
+
+import errno
+import io
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import serial
+
+from boresight.codes import baud_register_for
+from boresight.config import FaultSettings, SimSettings
+from boresight.errors import BusError
+from boresight.sim.engine import Engine
+from boresight.sim.wire import WireSchedule
+
+#: The name of an in-process bus's port (what the SDK's port handler is given).
+PORT_NAME = "inprocess"
+#: Virtual time an empty poll of the port takes on a fake clock when no reply is
+#: coming: the resolution of a client's timeout there, s.
+EMPTY_POLL_S = 100e-6
+
+
+class FakeClock:
+    """Virtual time, s: it moves only when slept on or advanced.
+
+    Pass it as the ``clock`` of :class:`InProcessBus` (its polls then advance
+    it) and its :meth:`sleep` wherever code sleeps (``time.sleep``).
+
+    Parameters
+    ----------
+    now_s : float
+        The time to start at, s.
+    """
+
+    def __init__(self, now_s: float = 0.0):
+        self.now_s = float(now_s)
+
+    def __call__(self) -> float:
+        return self.now_s
+
+    def sleep(self, duration_s: float) -> None:
+        """Let ``duration_s`` pass (a negative duration is none, as time never runs back)."""
+        self.now_s += max(0.0, duration_s)
+
+    def advance_to(self, t_s: float) -> None:
+        """Move the clock to ``t_s`` if that is later than now."""
+        self.now_s = max(self.now_s, t_s)
+
+
+class InProcessBus:
+    """X-series servos answering Protocol 2.0 in this process, through a pyserial port.
+
+    Parameters
+    ----------
+    sim_settings : SimSettings
+        Servos, timing, USB latency and faults.
+    baud : int
+        Baud rate, bit/s, of servos whose settings do not set Baud Rate.
+    clock : callable () -> float
+        The bus's time, s: of the wire, the servos' motion and the spy log
+        (``time.monotonic``; a :class:`FakeClock` for virtual time).
+
+    Examples
+    --------
+    >>> with InProcessBus(settings.sim, clock=FakeClock()) as bus:    # doctest: +SKIP
+    ...     port = PortHandler(bus.port, margin_ms, open_serial=bus.open_serial,
+    ...                        clock_s=bus.clock_s)
+    """
+
+    def __init__(self, sim_settings: SimSettings, baud: int = 1_000_000,
+                 clock: Callable[[], float] = time.monotonic):
+        baud_register_for(baud)  # ConfigError now, as the pty bus does
+        self.settings = sim_settings
+        self.baud = baud
+        self.clock_s = clock
+        self._virtual = isinstance(clock, FakeClock)
+        self._engine: Engine | None = None
+        self._idle_wire()
+        self._open_port: InProcessSerial | None = None
+        # The client and a thread using the control API must not interleave in the engine.
+        self._lock = threading.RLock()
+
+    @property
+    def port(self) -> str:
+        """The port name a client opens through :meth:`open_serial`."""
+        self._started()
+        return PORT_NAME
+
+    @property
+    def alive(self) -> bool:
+        """Whether the bus is started."""
+        return self._engine is not None
+
+    def start(self) -> InProcessBus:
+        """Power the servos up: a fresh engine, an idle wire."""
+        if self._engine is None:
+            self._engine = Engine(self.settings, self.baud, self.clock_s)
+            self._idle_wire()
+        return self
+
+    def _idle_wire(self) -> None:
+        self._schedule = WireSchedule(self.settings)
+        self._parser = self._schedule.parser()
+        self._received = bytearray()  # due bytes the client has not read yet
+
+    def stop(self) -> None:
+        """Power off; a port still open is closed. Idempotent."""
+        if self._open_port is not None:
+            self._open_port.close()
+        self._engine = None
+
+    def __enter__(self) -> InProcessBus:
+        return self.start()
+
+    def __exit__(self, *exc_info) -> None:
+        self.stop()
+
+    def open_serial(self, port: str = PORT_NAME, baudrate: int = 1_000_000, bytesize: int = 8,
+                    timeout: float | None = 0, **options: Any) -> InProcessSerial:
+        """Open this bus's port as ``serial.Serial(...)`` opens a device (the SDK's
+        port handler passes ``port, baudrate, bytesize=8, timeout=0``).
+
+        Raises
+        ------
+        serial.SerialException
+            ``ENOENT``: another port name, or the bus is not started; ``EBUSY``:
+            the port is open already.
+        """
+        return InProcessSerial(self, port=port, baudrate=baudrate, bytesize=bytesize,
+                               timeout=timeout, **options)
+
+    # -- control API, as VirtualBus's -------------------------------------------
+
+    def _started(self) -> Engine:
+        if self._engine is None:
+            raise BusError("in-process bus: not started")
+        return self._engine
+
+    def goal_log(self, servo_id: int) -> list[int]:
+        """Every Goal Position servo ``servo_id`` accepted, in order."""
+        with self._lock:
+            return list(self._started().servo(servo_id).goal_log)
+
+    def instruction_log(self) -> list[tuple[float, int, int, bytes]]:
+        """``(t_s, packet_id, instruction, params)`` of every valid packet received
+        (``t_s`` on the bus's clock; ``packet_id`` 254 for broadcasts)."""
+        with self._lock:
+            return list(self._started().instruction_log)
+
+    def clear_logs(self) -> None:
+        """Forget the instruction log and every goal log."""
+        with self._lock:
+            self._started().clear_logs()
+
+    def read_register(self, servo_id: int, name: str) -> int:
+        """The value of control-table item ``name`` of a servo (no wire)."""
+        with self._lock:
+            servo = self._started().servo(servo_id)
+            servo.update()
+            return servo.get(name)
+
+    def write_register(self, servo_id: int, name: str, value: int) -> None:
+        """Set control-table item ``name`` of a servo, bypassing the rules (no wire)."""
+        with self._lock:
+            self._started().servo(servo_id).poke(name, int(value))
+
+    def set_faults(self, faults: FaultSettings, servo_id: int | None = None) -> None:
+        """Inject ``faults`` from now on, on the whole bus or on one servo."""
+        with self._lock:
+            self._started().set_faults(faults, servo_id)
+
+    def latch_hardware_error(self, servo_id: int, bits: int) -> None:
+        """Latch Hardware Error Status ``bits``: alert bit, torque off (bits in
+        Shutdown), until Reboot."""
+        with self._lock:
+            self._started().servo(servo_id).latch_hardware_error(int(bits))
+
+    # -- the wire, for InProcessSerial ---------------------------------------------
+
+    def _attach(self, port: InProcessSerial) -> None:
+        if port.port != PORT_NAME or self._engine is None:
+            why = "not started" if port.port == PORT_NAME else f"its port is {PORT_NAME!r}"
+            raise serial.SerialException(errno.ENOENT, f"could not open port {port.port}: "
+                                                       f"no such in-process bus ({why})")
+        if self._open_port is not None:
+            raise serial.SerialException(errno.EBUSY, f"could not open port {port.port}: "
+                                                      f"it is open already")
+        self._open_port = port
+
+    def _detach(self, port: InProcessSerial) -> None:
+        if self._open_port is port:
+            self._open_port = None
+
+    def _write(self, data: bytes, baud: int) -> None:
+        """The client's bytes, on the wire now at ``baud``: a packet they complete is
+        executed and its replies scheduled."""
+        with self._lock:
+            engine = self._started()
+            now_s = self.clock_s()
+            for packet in self._parser.feed(data, now_s):
+                self._schedule.schedule(packet, engine.handle(packet, baud), baud, now_s)
+
+    def _poll(self) -> int:
+        """Take the replies that are due; on a fake clock with none waiting, first let
+        the time of one poll pass. The count of bytes waiting."""
+        if self._virtual and not self._received:
+            due_s = self._schedule.next_due_s()
+            step_s = self.clock_s() + EMPTY_POLL_S
+            self.clock_s.advance_to(step_s if due_s is None else min(due_s, step_s))
+        for data in self._schedule.take_due(self.clock_s()):
+            self._received += data
+        return len(self._received)
+
+    def _in_waiting(self) -> int:
+        with self._lock:
+            return self._poll()
+
+    def _read(self, size: int, timeout_s: float | None) -> bytes:
+        """Up to ``size`` due bytes, waiting up to ``timeout_s`` (None: until there are
+        ``size``) as pyserial does; 0 polls once."""
+        deadline_s = None if timeout_s is None else self.clock_s() + timeout_s
+        while True:
+            with self._lock:
+                waiting = self._poll()
+                now_s, due_s = self.clock_s(), self._schedule.next_due_s()
+                if waiting >= size or (deadline_s is not None and now_s >= deadline_s):
+                    data = bytes(self._received[:size])
+                    del self._received[:size]
+                    return data
+                if due_s is None and deadline_s is None:
+                    raise BusError(f"in-process port: a read of {size} bytes with no timeout "
+                                   f"waits forever ({waiting} came, no reply is on its way)")
+            if not self._virtual:
+                wake_s = min(s for s in (due_s, deadline_s) if s is not None)
+                time.sleep(max(0.0, wake_s - now_s))
+
+    def _reset_input(self) -> None:
+        """Drop the bytes that have arrived; replies still on the wire come later."""
+        with self._lock:
+            self._schedule.take_due(self.clock_s())
+            self._received.clear()
+
+
+class InProcessSerial(serial.SerialBase):
+    """A pyserial port whose other end is an :class:`InProcessBus` (open it with
+    :meth:`InProcessBus.open_serial`).
+
+    Writes never block; reads follow pyserial's ``timeout`` on the bus's clock.
+    There is no file descriptor: :meth:`fileno` raises ``io.UnsupportedOperation``.
+    """
+
+    def __init__(self, bus: InProcessBus, **settings: Any):
+        self._bus = bus
+        super().__init__(**settings)
+
+    def open(self) -> None:
+        if self.is_open:
+            raise serial.SerialException("port is open already")
+        self._reconfigure_port()
+        self._bus._attach(self)
+        self.is_open = True
+
+    def close(self) -> None:
+        if self.is_open:
+            self._bus._detach(self)
+            self.is_open = False
+
+    def _reconfigure_port(self) -> None:
+        # The bus reads the baud rate at every write, as the pty bus reads termios.
+        if self._baudrate <= 0:
+            raise ValueError(f"invalid baudrate: {self._baudrate!r}")
+
+    def _check_open(self) -> None:
+        if not self.is_open:
+            raise serial.PortNotOpenError()
+
+    @property
+    def in_waiting(self) -> int:
+        self._check_open()
+        return self._bus._in_waiting()
+
+    def read(self, size: int = 1) -> bytes:
+        self._check_open()
+        return self._bus._read(size, self._timeout)
+
+    def write(self, data) -> int:
+        self._check_open()
+        data = serial.to_bytes(data)
+        self._bus._write(data, self._baudrate)
+        return len(data)
+
+    def reset_input_buffer(self) -> None:
+        self._check_open()
+        self._bus._reset_input()
+
+    def reset_output_buffer(self) -> None:
+        self._check_open()  # written bytes are on the wire at once: nothing to drop
+
+    def flush(self) -> None:
+        self._check_open()
+
+    def fileno(self) -> int:
+        raise io.UnsupportedOperation("an in-process port has no file descriptor")
+
+
+def open_inprocess(sim_settings: SimSettings, baud: int = 1_000_000,
+                   clock: Callable[[], float] | None = None) -> InProcessBus:
+    """The transport registry's entry for ``"inprocess"``: a started :class:`InProcessBus`
+    (on ``clock``, default ``time.monotonic``); the caller stops it."""
+    return InProcessBus(sim_settings, baud, time.monotonic if clock is None else clock).start()
