@@ -214,7 +214,7 @@ def test_usb_latency_is_added_to_every_reply(timing, clock, open_sdk_port):
 # -- the pyserial port ---------------------------------------------------------------------
 
 def test_one_port_at_a_time_and_only_while_started(bus):
-    ser = bus.open_serial(baudrate=1_000_000)
+    ser = bus.open_serial()
     with pytest.raises(serial.SerialException) as busy:
         bus.open_serial()
     assert busy.value.errno == errno.EBUSY

@@ -78,23 +78,30 @@ def sdk_cycles_s(bus: VirtualBus, cycles: int, fast: bool) -> tuple[float, int]:
     if not port.openPort():
         raise RuntimeError(f"cannot open {bus.port}")
     try:
-        ph = sdk.PacketHandler(2.0)
-        sync_write = sdk.GroupSyncWrite(port, ph, GOAL.address, GOAL.size)
-        sync_read = sdk.GroupSyncRead(port, ph, PRESENT.address, PRESENT.size)
-        for servo_id in SERVO_IDS:
-            sync_read.addParam(servo_id)
-        read = sync_read.fastSyncRead if fast else sync_read.txRxPacket
-        failures = 0
-        start = time.perf_counter()
-        for cycle in range(cycles):
-            sync_write.clearParam()
-            for servo_id in SERVO_IDS:
-                sync_write.addParam(servo_id, list((2048 + cycle % 100).to_bytes(4, "little")))
-            failures += sync_write.txPacket() != sdk.COMM_SUCCESS
-            failures += read() != sdk.COMM_SUCCESS
-        return cycles / (time.perf_counter() - start), failures
+        return port_cycles_s(port, cycles, fast)
     finally:
         port.closePort()
+
+
+def port_cycles_s(port: sdk.PortHandler, cycles: int, fast: bool,
+                  clock: Callable[[], float] = time.perf_counter) -> tuple[float, int]:
+    """Bare-SDK control cycles per second (on ``clock``) over an open ``port``, and
+    how many transfers failed."""
+    ph = sdk.PacketHandler(2.0)
+    sync_write = sdk.GroupSyncWrite(port, ph, GOAL.address, GOAL.size)
+    sync_read = sdk.GroupSyncRead(port, ph, PRESENT.address, PRESENT.size)
+    for servo_id in SERVO_IDS:
+        sync_read.addParam(servo_id)
+    read = sync_read.fastSyncRead if fast else sync_read.txRxPacket
+    failures = 0
+    start = clock()
+    for cycle in range(cycles):
+        sync_write.clearParam()
+        for servo_id in SERVO_IDS:
+            sync_write.addParam(servo_id, list((2048 + cycle % 100).to_bytes(4, "little")))
+        failures += sync_write.txPacket() != sdk.COMM_SUCCESS
+        failures += read() != sdk.COMM_SUCCESS
+    return cycles / (clock() - start), failures
 
 
 def best(measure: Callable[[], tuple[float, int]], repeat: int) -> tuple[float, int]:

@@ -139,10 +139,11 @@ class InProcessBus:
     def __exit__(self, *exc_info) -> None:
         self.stop()
 
-    def open_serial(self, port: str = PORT_NAME, baudrate: int = 1_000_000, bytesize: int = 8,
+    def open_serial(self, port: str = PORT_NAME, baudrate: int | None = None, bytesize: int = 8,
                     timeout: float | None = 0, **options: Any) -> InProcessSerial:
         """Open this bus's port as ``serial.Serial(...)`` opens a device (the SDK's
-        port handler passes ``port, baudrate, bytesize=8, timeout=0``).
+        port handler passes ``port, baudrate, bytesize=8, timeout=0``); ``baudrate``
+        defaults to the bus's.
 
         Raises
         ------
@@ -150,6 +151,7 @@ class InProcessBus:
             ``ENOENT``: another port name, or the bus is not started; ``EBUSY``:
             the port is open already.
         """
+        baudrate = self.baud if baudrate is None else baudrate
         return InProcessSerial(self, port=port, baudrate=baudrate, bytesize=bytesize,
                                timeout=timeout, **options)
 
