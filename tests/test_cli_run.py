@@ -12,7 +12,7 @@ import boresight.dynamixel
 from boresight import cli, config
 from boresight.commands import run as run_command
 from boresight.telemetry import read_tick_log
-from boresight.unit import pantilt_from_settings
+from boresight.unit import driver_from_settings, pantilt_from_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
@@ -157,7 +157,7 @@ def test_a_script_failing_at_step_7_fails_before_step_1_moves(instant_config, tm
 
     class SpyDriver(boresight.dynamixel.Driver):
         def __exit__(self, *exc_info):
-            goal_logs.append([self.sim.goal_log(j.servo_id) for j in self.joints])
+            goal_logs.append([self.link.sim.goal_log(j.servo_id) for j in self.joints])
             return super().__exit__(*exc_info)
 
     monkeypatch.setattr(boresight.dynamixel, "Driver", SpyDriver)
@@ -223,13 +223,13 @@ def test_ctrl_c_mid_run_restores_the_hook_and_leaves_a_complete_log(tmp_path):
             raise KeyboardInterrupt
 
     log_path = tmp_path / "ticks.csv"
-    with boresight.dynamixel.Driver(settings, port="sim") as driver, TickLog(log_path) as log:
+    with driver_from_settings(settings, port="sim") as driver, TickLog(log_path) as log:
         controller = Controller(settings, driver, pantilt, log=log, on_tick=interrupt_after_50)
         plan = script.plan(steps, settings, pantilt, start_rad=controller.commanded_rad)
         with pytest.raises(KeyboardInterrupt):
             script.execute(plan, controller)
         assert controller.on_tick is interrupt_after_50
-        sent = driver.sim.goal_log(settings.pan.servo_id)
+        sent = driver.link.sim.goal_log(settings.pan.servo_id)
     ticks = read_tick_log(log_path)
     assert len(ticks["t_s"]) == 50
     assert sent[-1] == int(ticks["pan_goal_ticks"][-1])

@@ -16,12 +16,11 @@ import pytest
 from boresight import config
 from boresight import controller as controller_module
 from boresight.controller import Controller, Ticker
-from boresight.dynamixel import Driver
 from boresight.errors import BusError, ServoError, UnreachableTarget
 from boresight.kinematics import PanTilt
 from boresight.sim import VirtualBus
 from boresight.telemetry import TickLog, read_tick_log
-from boresight.unit import pantilt_from_settings
+from boresight.unit import driver_from_settings, pantilt_from_settings
 
 PACKAGED = Path(config.__file__).parent / "data" / "pantilt.toml"
 
@@ -192,13 +191,13 @@ def test_aim_settles_within_a_tick_angle_and_the_bus_got_exactly_the_plan():
     settings = _settings()
     pantilt = pantilt_from_settings(settings)
     ticks = Ticks()
-    with Driver(settings, port="sim") as driver:
-        driver.sim.clear_logs()
+    with driver_from_settings(settings, port="sim") as driver:
+        driver.link.sim.clear_logs()
         controller = Controller(settings, driver, pantilt, on_tick=ticks)
         goal_rad = pantilt.solve(TARGET, near=controller.commanded_rad)
         move = controller.plan(goal_rad)
         result = controller.aim(goal_rad, target=TARGET)
-        goals = np.array([driver.sim.goal_log(j.servo_id) for j in settings.joints]).T
+        goals = np.array([driver.link.sim.goal_log(j.servo_id) for j in settings.joints]).T
         limits = driver.min_ticks, driver.max_ticks
     assert result.settled
     assert result.pointing_error_rad <= _rad_per_tick(settings)
@@ -230,7 +229,7 @@ def test_a_joint_angle_aim_and_home_and_the_log_rows(tmp_path):
     pantilt = pantilt_from_settings(settings)
     path = tmp_path / "ticks.csv"
     goal_rad = np.radians([30.0, -20.0])
-    with TickLog(path) as log, Driver(settings, port="sim") as driver:
+    with TickLog(path) as log, driver_from_settings(settings, port="sim") as driver:
         controller = Controller(settings, driver, pantilt, log=log)
         result = controller.aim(goal_rad, profile="minimum_jerk", duration_s=0.3)
         home = controller.aim(np.zeros(2))
@@ -260,7 +259,7 @@ def test_one_tick_schedule_through_move_settle_dwell_and_the_next_move():
     pantilt = pantilt_from_settings(settings)
     clock = FakeClock()
     ticks = Ticks()
-    with Driver(settings, port="sim") as driver:
+    with driver_from_settings(settings, port="sim") as driver:
         controller = Controller(settings, driver, pantilt, clock=clock, sleep=clock.sleep,
                                 on_tick=ticks)
         controller.aim(np.radians([10.0, 5.0]))
@@ -278,12 +277,12 @@ def test_one_tick_schedule_through_move_settle_dwell_and_the_next_move():
 def test_an_unreachable_goal_fails_before_anything_is_sent():
     settings = _settings()
     pantilt = pantilt_from_settings(settings)
-    with Driver(settings, port="sim") as driver:
-        driver.sim.clear_logs()
+    with driver_from_settings(settings, port="sim") as driver:
+        driver.link.sim.clear_logs()
         controller = Controller(settings, driver, pantilt)
         with pytest.raises(UnreachableTarget, match="tilt"):
             controller.aim(np.radians([0.0, 89.0]))
-        assert driver.sim.goal_log(settings.tilt.servo_id) == []
+        assert driver.link.sim.goal_log(settings.tilt.servo_id) == []
 
 
 @pytest.mark.parametrize("policy", ["hold", "release"])
@@ -295,7 +294,7 @@ def test_ctrl_c_mid_move_stops_within_a_tick_in_the_policy_state_with_the_log_fl
     ticks = Ticks(interrupt_at=12)
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
         with pytest.raises(KeyboardInterrupt), TickLog(path) as log, \
-                Driver(settings, port=bus.port) as driver:
+                driver_from_settings(settings, port=bus.port) as driver:
             bus.clear_logs()
             controller = Controller(settings, driver, pantilt, log=log, on_tick=ticks)
             controller.aim(np.radians([90.0, 40.0]), speed_rad_s=math.radians(60.0))
@@ -342,7 +341,7 @@ def test_an_error_mid_move_leaves_the_policy_state_and_a_complete_log(tmp_path, 
 
         expected = ServoError if failure == "hardware_error" else failure
         with pytest.raises(expected), TickLog(path) as log, \
-                Driver(settings, port=bus.port) as driver:
+                driver_from_settings(settings, port=bus.port) as driver:
             controller = Controller(settings, driver, pantilt, log=log, on_tick=hook)
             controller.aim(np.radians([90.0, 40.0]), speed_rad_s=math.radians(60.0))
         torque = [bus.read_register(j.servo_id, "Torque Enable") for j in settings.joints]
@@ -371,7 +370,7 @@ def test_track_follows_a_scripted_stream_smoothly_and_settles_on_the_last_target
     points = [np.array([2.0, 0.5, 0.3]), np.array([1.0, -1.0, 0.5]), np.array([0.5, 1.5, 1.0])]
     stream = [points[0], *[None] * 15, points[1], *[None] * 8, points[2]]
     ticks = Ticks()
-    with Driver(settings, port="sim") as driver:
+    with driver_from_settings(settings, port="sim") as driver:
         controller = Controller(settings, driver, pantilt, on_tick=ticks)
         result = controller.track(iter(stream))
     assert result.targets == 3 and result.settled
@@ -411,7 +410,7 @@ def test_track_solves_off_the_tick_thread_and_aims_an_unreachable_target_at_the_
     target = np.array([0.0, 0.0, 5.0])  # overhead: beyond the tilt limit
     best_rad, best_error_rad = base.solve(target, near=np.zeros(2), clamp=True)
     SOLVED_IN.clear()
-    with Driver(settings, port="sim") as driver:
+    with driver_from_settings(settings, port="sim") as driver:
         controller = Controller(settings, driver, pantilt)
         result = controller.track(iter([target]))
     assert SOLVED_IN and threading.main_thread().name not in SOLVED_IN
@@ -465,13 +464,13 @@ def test_a_tracking_move_that_overshoots_a_limit_is_clipped_and_stands_there():
     rotation = pantilt.forward(goal_rad[0], goal_rad[1])
     target = rotation[:3, 3] + 2.0 * rotation[:3, 0]
     ticks = Ticks()
-    with Driver(settings, port="sim") as driver:
-        driver.sim.clear_logs()
+    with driver_from_settings(settings, port="sim") as driver:
+        driver.link.sim.clear_logs()
         controller = Controller(settings, driver, pantilt, on_tick=ticks)
         controller.plan = lambda goal, start_rad, **_: OvershootMove(start_rad, goal, 1.0,
                                                                      bulge_rad)
         result = controller.track(iter([target]))
-        pan_goals = np.array(driver.sim.goal_log(settings.pan.servo_id))
+        pan_goals = np.array(driver.link.sim.goal_log(settings.pan.servo_id))
         max_ticks = driver.max_ticks[0]
     assert result.settled
     np.testing.assert_allclose(result.goal_rad, goal_rad, atol=1e-9)
@@ -535,7 +534,7 @@ def unit(request):
 def test_aim_a_few_degrees_from_where_it_stands(unit):
     settings, port, tolerance_ticks = unit
     pantilt = pantilt_from_settings(settings)
-    with Driver(settings, port=port) as driver:
+    with driver_from_settings(settings, port=port) as driver:
         controller = Controller(settings, driver, pantilt)
         start = controller.commanded_rad
         goal = start + np.radians([5.0, -5.0]) * np.where(start > 0, -1.0, 1.0)

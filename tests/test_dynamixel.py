@@ -1,27 +1,25 @@
-"""The driver: conversions, limits and decoding (pure), then connect, identify,
-configure and goals through dynamixel-sdk on the virtual bus (a real pty).
+"""The driver: connect, identify, configure, goals and status through dynamixel-sdk
+on the virtual bus (a real pty), wired by the composition root.
 
-Fault handling and the torque policy are in ``test_dynamixel_faults.py``;
-``test_dynamixel_hardware.py`` re-runs the end-to-end checks on a real port.
+The codec (rad <-> ticks, limits) is in ``test_dynamixel_codec.py``, the bus and
+port in ``test_dynamixel_bus.py`` and ``test_dynamixel_port.py``; fault handling
+and the torque policy in ``test_dynamixel_faults.py``; ``test_dynamixel_hardware.py``
+re-runs the end-to-end checks on a real port.
 """
 
 from __future__ import annotations
 
-import logging
 import math
-import os
 import time
 
 import numpy as np
 import pytest
-from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from boresight import config, dynamixel
 from boresight.errors import BusError, ConfigError, UnreachableTarget
 from boresight.servo_models import MODELS
 from boresight.sim import VirtualBus
+from boresight.unit import driver_from_settings
 
 WRITE, SYNC_READ, FAST_SYNC_READ, SYNC_WRITE = 0x03, 0x82, 0x8A, 0x83
 
@@ -54,137 +52,7 @@ def writes(bus: VirtualBus, servo_id: int) -> list[tuple[int, int]]:
             if i == servo_id and ins == WRITE]
 
 
-# -- pure: conversions, limits, decoding -------------------------------------------------
-
-def test_goal_ticks_for_known_angles_zero_offsets_and_directions():
-    driver = dynamixel.Driver(make_settings(
-        pan={"zero_ticks": 1000, "direction": -1, "min_deg": -60.0, "max_deg": 60.0},
-        tilt={"zero_ticks": 3000, "direction": 1, "min_deg": -90.0, "max_deg": 80.0}))
-    # 4096 ticks per turn: 45 deg = 512 ticks, 30 deg = 341.33, 10 deg = 113.78.
-    angles = np.radians([[45.0, 10.0], [-30.0, -90.0], [0.0, 0.0]])
-    assert driver.goal_ticks(angles).tolist() == [[488, 3114], [1341, 1976], [1000, 3000]]
-    assert driver.goal_ticks(angles[0]).dtype == np.int64
-
-
-def test_ticks_to_rad_inverts_goal_ticks_with_direction():
-    driver = dynamixel.Driver(make_settings(pan={"zero_ticks": 1000, "direction": -1,
-                                                 "min_deg": -60.0, "max_deg": 60.0}))
-    assert np.allclose(driver.ticks_to_rad([488, 2048 + 512]), np.radians([45.0, 45.0]))
-
-
-@settings(max_examples=200, deadline=None)
-@given(pan=st.floats(-4.0, 4.0), tilt=st.floats(-2.0, 2.0))
-def test_goal_ticks_inside_limits_round_trip_and_stay_in_the_tick_range(pan, tilt):
-    driver = dynamixel.Driver(make_settings(pan={"direction": -1, "zero_ticks": 2100}))
-    angles = np.array([pan, tilt])
-    inside = (angles >= driver._min_rad) & (angles <= driver._max_rad)
-    if not inside.all():
-        with pytest.raises(UnreachableTarget):
-            driver.goal_ticks(angles)
-        return
-    ticks = driver.goal_ticks(angles)
-    assert np.all(ticks >= driver.min_ticks) and np.all(ticks <= driver.max_ticks)
-    half_tick_rad = math.pi / 4096
-    assert np.all(np.abs(driver.ticks_to_rad(ticks) - angles) <= half_tick_rad + 1e-12)
-
-
-def test_out_of_limit_angle_names_joint_and_excess():
-    driver = dynamixel.Driver(make_settings())
-    with pytest.raises(UnreachableTarget, match=r"tilt angle 90\.000 deg .* by 5\.000 deg") as info:
-        driver.goal_ticks(np.radians([0.0, 90.0]))
-    assert info.value.joint == "tilt"
-    assert info.value.excess_rad == pytest.approx(math.radians(5.0))
-    with pytest.raises(UnreachableTarget, match="pan angle nan is not finite"):
-        driver.goal_ticks([math.nan, 0.0])
-
-
-def test_limits_outside_the_position_range_are_a_config_error():
-    with pytest.raises(ConfigError, match=r"joints\.pan\.zero_ticks: .* ticks -1934\.\.1934"):
-        dynamixel.Driver(make_settings(pan={"zero_ticks": 0}))
-
-
-def test_limits_over_a_turn_use_extended_position_mode():
-    driver = dynamixel.Driver(make_settings(pan={"min_deg": -200.0, "max_deg": 200.0}))
-    assert driver.operating_modes == (dynamixel.EXTENDED_POSITION_MODE,
-                                      dynamixel.POSITION_MODE)
-    assert driver.goal_ticks(np.radians([-190.0, 0.0])).tolist() == [-114, 2048]
-
-
-def test_error_decoding():
-    assert dynamixel.describe_hardware_error(0) == "none"
-    assert dynamixel.describe_hardware_error(0x24) == "overheating, overload"
-    assert dynamixel.hardware_error_names(0x41) == ["input voltage", "unknown bits 0x40"]
-    assert dynamixel.describe_status_error(0x06) == "data limit error"
-    assert dynamixel.describe_status_error(0x87) == "access error, alert (hardware error latched)"
-
-
-def _fast_reply(parts: list[tuple[int, int, bytes]], stuff: bool = False) -> list[int]:
-    """A Fast Sync Read status packet from (error, id, data) parts, CRCs by the SDK."""
-    ph = Protocol2PacketHandler()
-    body = bytearray([0x55])
-    for error, servo_id, data in parts:
-        body += bytes([error, servo_id]) + data
-        body += b"\0\0"  # per-servo CRC: not checked by the SDK, only the packet's
-    if stuff:
-        body = body.replace(b"\xff\xff\xfd", b"\xff\xff\xfd\xfd")
-    head = bytearray(b"\xff\xff\xfd\x00\xfe") + (len(body)).to_bytes(2, "little")
-    packet = head + body[:-2]
-    crc = ph.updateCRC(0, list(packet), len(packet))
-    return list(packet + crc.to_bytes(2, "little"))
-
-
-def test_split_fast_reply_takes_unstuffed_data_as_is():
-    one = bytes([0xFF, 0xFF, 0xFD, 0xFD, 0x01])  # FF FF FD FD occurs in the data itself
-    two = bytes([0x00, 0xFF, 0xFF, 0xFD, 0x07])
-    packet = _fast_reply([(0x00, 1, one), (0x80, 2, two)])
-    assert dynamixel.split_fast_reply(packet, [1, 2], 5) == [(one, 0x00), (two, 0x80)]
-    assert dynamixel.split_fast_reply(packet, [2, 1], 5) is None
-    assert dynamixel.split_fast_reply(packet[:12], [1, 2], 5) is None
-    # A stuffed reply is not what servos send: its length gives it away.
-    stuffed = _fast_reply([(0x00, 1, one), (0x80, 2, two)], stuff=True)
-    assert dynamixel.split_fast_reply(stuffed, [1, 2], 5) is None
-
-
-def test_latency_warning_once_for_a_slow_ftdi_adapter(tmp_path, caplog):
-    for tty, latency_ms in (("ttyUSB0", 16), ("ttyUSB1", 1)):
-        (tmp_path / tty).mkdir()
-        (tmp_path / tty / "latency_timer").write_text(f"{latency_ms}\n")
-    assert dynamixel.latency_timer_ms("/dev/ttyUSB0", str(tmp_path)) == 16
-    assert dynamixel.latency_timer_ms("/dev/pts/3", str(tmp_path)) is None
-    with caplog.at_level(logging.WARNING, logger="boresight.dynamixel"):
-        assert dynamixel.warn_latency_timer("/dev/ttyUSB0", str(tmp_path))
-        assert not dynamixel.warn_latency_timer("/dev/ttyUSB0", str(tmp_path))
-        assert not dynamixel.warn_latency_timer("/dev/ttyUSB1", str(tmp_path))
-    assert len(caplog.records) == 1
-    assert "latency timer is 16 ms" in caplog.text and "echo 1 | sudo tee" in caplog.text
-
-
 # -- on the virtual bus ------------------------------------------------------------------
-
-def test_reply_timeout_follows_the_adapters_latency_timer(tmp_path):
-    settings = make_settings()
-    with VirtualBus(settings.sim, settings.bus.baud) as bus:
-        tty = tmp_path / os.path.basename(bus.port)
-        tty.mkdir()
-        (tty / "latency_timer").write_text("1\n")
-        for sysfs_root, latency_ms in ((str(tmp_path), 1.0), (dynamixel.SYSFS_USB_SERIAL, 16.0)):
-            with dynamixel.Bus(bus.port, settings.bus.baud, sysfs_root=sysfs_root) as raw:
-                raw.ping(1, "servo 1")
-                port = raw.port_handler
-                # A ping's status packet is 11 bytes; then twice the latency, plus 2 ms.
-                assert port.packet_timeout == pytest.approx(
-                    port.tx_time_per_byte * 11 + 2 * latency_ms + 2.0)
-
-
-def test_reply_timeout_on_the_virtual_bus_outlasts_a_loaded_machine():
-    settings = make_settings(sim={"usb_latency_ms": 4.0})
-    with dynamixel.Driver(settings, "sim") as driver:
-        driver.read_present()
-        port = driver.bus.port_handler
-        # The SDK's Fast Sync Read allowance: (11 + data bytes) per servo.
-        assert port.packet_timeout == pytest.approx(
-            port.tx_time_per_byte * (11 + 14) * 2 + dynamixel.SIM_REPLY_MARGIN_MS + 8.0)
-
 
 def _unconfigured(model: str, firmware: int = 52) -> dict:
     """A [[sim.servos]] entry far from what the driver wants, torque on."""
@@ -199,7 +67,7 @@ def test_connect_identify_configure_each_model(model):
     settings = make_settings(pan={"model": model}, tilt={"model": model},
                              sim={"servos": servos})
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
-        with dynamixel.Driver(settings, bus.port) as driver:
+        with driver_from_settings(settings, bus.port) as driver:
             assert driver.firmware == (52, 52) and driver.fast_read
             assert driver.torque_on == (True, True)
         expected = {"Operating Mode": 3, "Drive Mode": 0, "Return Delay Time": 0,
@@ -207,8 +75,9 @@ def test_connect_identify_configure_each_model(model):
                     "Max Position Limit": int(driver.max_ticks[0]), "Status Return Level": 2,
                     "Profile Velocity": 0, "Profile Acceleration": 0, "Torque Enable": 1}
         assert {k: bus.read_register(1, k) for k in expected} == expected
+        # Tilt -60..85 deg: the ticks inside (-60 deg is 1365.33 ticks, so 1366 on).
         assert (bus.read_register(2, "Min Position Limit"),
-                bus.read_register(2, "Max Position Limit")) == (1365, 3015)
+                bus.read_register(2, "Max Position Limit")) == (1366, 3015)
         model = driver.joints[0].model
         torque, level = (model.item(n).address for n in ("Torque Enable", "Status Return Level"))
         log = writes(bus, 1)
@@ -218,7 +87,7 @@ def test_connect_identify_configure_each_model(model):
         assert log[:2] == [(level, 2), (torque, 0)] and log[-1] == (torque, 1)
         assert eeprom == [2, 3, 4, 5] and len(log) == 8
         bus.clear_logs()
-        with dynamixel.Driver(settings, bus.port):
+        with driver_from_settings(settings, bus.port):
             pass
         assert writes(bus, 1) == [] and writes(bus, 2) == []  # nothing differs any more
 
@@ -227,22 +96,22 @@ def test_old_firmware_reads_with_sync_read():
     servos = [{"id": 1, "model": "XL330-M288", "fw": 45}, {"id": 2, "model": "XL330-M288"}]
     settings = make_settings(pan={"model": "XL330-M288"}, tilt={"model": "XL330-M288"},
                              sim={"servos": servos})
-    with dynamixel.Driver(settings, "sim") as driver:
+    with driver_from_settings(settings, "sim") as driver:
         assert not driver.fast_read
-        driver.sim.clear_logs()
+        driver.link.sim.clear_logs()
         state = driver.read_present()
         assert state.position_ticks.tolist() == [2048, 2048]
-        assert [ins for *_, ins, _ in driver.sim.instruction_log()] == [SYNC_READ]
+        assert [ins for *_, ins, _ in driver.link.sim.instruction_log()] == [SYNC_READ]
 
 
 def test_servo_profile_from_joint_limits():
     settings = make_settings(pan={"max_speed_deg_s": 90.0, "max_accel_deg_s2": 360.0},
                              bus={"servo_profile": "servo"})
-    with dynamixel.Driver(settings, "sim") as driver:
+    with driver_from_settings(settings, "sim") as driver:
         # 90 deg/s = 15 rpm = 65.5 units of 0.229 rpm; 360 deg/s^2 = 1 rev/s^2
         # = 3600 rev/min^2 = 16.8 units of 214.577 rev/min^2.
-        assert driver.sim.read_register(1, "Profile Velocity") == 66
-        assert driver.sim.read_register(1, "Profile Acceleration") == 17
+        assert driver.link.sim.read_register(1, "Profile Velocity") == 66
+        assert driver.link.sim.read_register(1, "Profile Acceleration") == 17
 
 
 def test_model_mismatch_names_the_config_key():
@@ -250,7 +119,7 @@ def test_model_mismatch_names_the_config_key():
                                              {"id": 2, "model": "XL430-W250"}]})
     with pytest.raises(ConfigError, match=r"joints\.pan\.model: servo 1 \(pan\) is a "
                                           r"XM430-W350 \(1020\), the config says XL430-W250"), \
-            dynamixel.Driver(settings, "sim"):
+            driver_from_settings(settings, "sim"):
         pass
 
 
@@ -258,7 +127,7 @@ def test_unsupported_model_is_a_clear_error():
     settings = make_settings(sim={"servos": [{"id": 1, "Model_Number": 1234}, {"id": 2}]})
     with pytest.raises(ConfigError, match=r"servo 1 \(pan\) is model number 1234, which "
                                           r"boresight does not support"), \
-            dynamixel.Driver(settings, "sim"):
+            driver_from_settings(settings, "sim"):
         pass
 
 
@@ -266,23 +135,23 @@ def test_goals_reach_the_servos_as_expected_ticks():
     settings = make_settings(
         pan={"zero_ticks": 1000, "direction": -1, "min_deg": -60.0, "max_deg": 60.0},
         tilt={"zero_ticks": 3000, "direction": 1, "min_deg": -90.0, "max_deg": 80.0})
-    with dynamixel.Driver(settings) as driver:  # bus.port defaults to "sim"
-        assert driver.sim is not None
+    with driver_from_settings(settings) as driver:  # bus.port defaults to "sim"
+        assert driver.link.sim is not None
         for angles_deg in ([45.0, 10.0], [-30.0, -90.0], [0.0, 0.0]):
             sent = driver.write_goals(np.radians(angles_deg))
             state = settle(driver)
             assert state.position_ticks.tolist() == sent.tolist()
             assert np.allclose(state.position_rad, np.radians(angles_deg), atol=math.pi / 4096)
             assert state.hardware_error.tolist() == [0, 0]
-        assert driver.sim.goal_log(1) == [488, 1341, 1000]
-        assert driver.sim.goal_log(2) == [3114, 1976, 3000]
-        assert driver.retries == 0
+        assert driver.link.sim.goal_log(1) == [488, 1341, 1000]
+        assert driver.link.sim.goal_log(2) == [3114, 1976, 3000]
+        assert driver.retries_spent == 0
 
 
 def test_velocity_and_moving_come_back_with_the_joint_sign():
     settings = make_settings(pan={"direction": -1}, bus={"servo_profile": "servo"},
                              sim={"timing": "realistic"})
-    with dynamixel.Driver(settings, "sim") as driver:
+    with driver_from_settings(settings, "sim") as driver:
         driver.write_goals(np.radians([90.0, 0.0]))
         time.sleep(0.05)  # let the servo's profile get going (nothing timed is asserted)
         state = driver.read_present()
@@ -292,23 +161,23 @@ def test_velocity_and_moving_come_back_with_the_joint_sign():
 
 
 def test_out_of_limit_goal_never_reaches_the_bus():
-    with dynamixel.Driver(make_settings(), "sim") as driver:
-        driver.sim.clear_logs()
+    with driver_from_settings(make_settings(), "sim") as driver:
+        driver.link.sim.clear_logs()
         for angles in ([0.0, math.radians(86.0)], [math.radians(-171.0), 0.0], [math.inf, 0]):
             with pytest.raises(UnreachableTarget):
                 driver.write_goals(angles)
-        assert driver.sim.instruction_log() == []
-        assert driver.sim.goal_log(1) == [] and driver.sim.goal_log(2) == []
+        assert driver.link.sim.instruction_log() == []
+        assert driver.link.sim.goal_log(1) == [] and driver.link.sim.goal_log(2) == []
 
 
 def test_extended_position_mode_on_the_bus():
     settings = make_settings(pan={"min_deg": -200.0, "max_deg": 200.0},
                              sim={"servos": [{"id": 1, "pos": -100}, {"id": 2}]})
-    with dynamixel.Driver(settings, "sim") as driver:
-        assert driver.sim.read_register(1, "Operating Mode") == 4
+    with driver_from_settings(settings, "sim") as driver:
+        assert driver.link.sim.read_register(1, "Operating Mode") == 4
         driver.write_goals(np.radians([-190.0, 0.0]))
         assert settle(driver).position_ticks.tolist() == [-114, 2048]
-        assert driver.sim.goal_log(1) == [-114]
+        assert driver.link.sim.goal_log(1) == [-114]
 
 
 def test_extended_position_mode_refuses_a_count_outside_the_limits():
@@ -319,7 +188,7 @@ def test_extended_position_mode_refuses_a_count_outside_the_limits():
         with pytest.raises(UnreachableTarget, match=r"^servo 1 \(pan\) counts 6144 ticks "
                            r"\(360\.0 deg\), outside the pan limits \[-200, 200\] deg by "
                            r"160\.0 deg: .*servo's first \(0\.\.4095 ticks\)") as info, \
-                dynamixel.Driver(settings, bus.port):
+                driver_from_settings(settings, bus.port):
             pass
         assert info.value.joint == "pan"
         assert [bus.read_register(i, "Torque Enable") for i in (1, 2)] == [0, 0]
@@ -329,44 +198,36 @@ def test_extended_position_mode_refuses_a_count_outside_the_limits():
 @pytest.mark.parametrize("fast_read", [True, False])
 def test_read_data_that_looks_like_a_packet_header(fast_read):
     # Fast Sync Read replies come unstuffed; Sync Read status packets stuffed.
-    with dynamixel.Driver(make_settings(bus={"fast_read": fast_read}), "sim") as driver:
+    with driver_from_settings(make_settings(bus={"fast_read": fast_read}), "sim") as driver:
         assert driver.fast_read == fast_read
         # Present PWM = -1 and Present Load = -515 put FF FF FD FD in the reply.
-        driver.sim.write_register(1, "Present PWM", -1)
-        driver.sim.write_register(1, "Present Load", -515)
+        driver.link.sim.write_register(1, "Present PWM", -1)
+        driver.link.sim.write_register(1, "Present Load", -515)
         driver.write_goals(np.radians([10.0, 0.0]))
         assert settle(driver).position_ticks.tolist() == [2162, 2048]
-        assert driver.sim.read_register(1, "Present Load") == -515
-        assert driver.retries == 0
+        assert driver.link.sim.read_register(1, "Present Load") == -515
+        assert driver.retries_spent == 0
 
 
 def test_status_reads_temperature_voltage_and_torque():
     settings = make_settings(sim={"servos": [
         {"id": 1, "Present_Input_Voltage": 119, "Present_Temperature": 41, "pos": 2560},
         {"id": 2}]})
-    with dynamixel.Driver(settings, "sim", configure=False) as driver:
+    with driver_from_settings(settings, "sim", configure=False) as driver:
         pan, tilt = driver.read_status()
         assert (pan.position_ticks, pan.temperature_c, pan.voltage_v) == (2560, 41, 11.9)
         assert pan.position_rad == pytest.approx(math.pi / 4)
         assert not pan.torque_on and tilt.hardware_error == 0
-        assert writes(driver.sim, 1) == []  # status only reads
+        assert writes(driver.link.sim, 1) == []  # status only reads
 
 
 def test_port_errors_are_one_line_bus_errors():
     with pytest.raises(BusError, match="port /dev/ttyUSB77 not found: is the adapter plugged"), \
-            dynamixel.Driver(make_settings(), "/dev/ttyUSB77"):
+            driver_from_settings(make_settings(), "/dev/ttyUSB77"):
         pass
     settings = make_settings()
     with VirtualBus(settings.sim, settings.bus.baud) as bus, \
-            dynamixel.Driver(settings, bus.port, configure=False), \
+            driver_from_settings(settings, bus.port, configure=False), \
             pytest.raises(BusError, match=f"port {bus.port} is busy"), \
-            dynamixel.Driver(settings, bus.port):
+            driver_from_settings(settings, bus.port):
         pass
-
-
-def test_scan_finds_servos_at_their_baud_only():
-    settings = make_settings(sim={"servos": [{"id": 3, "model": "XM430-W210", "fw": 48},
-                                             {"id": 7, "model": "XL330-M288"}]})
-    with dynamixel.Bus.from_settings(settings) as bus:
-        found = dynamixel.scan(bus, [1_000_000], range(0, 5))
-    assert found == [dynamixel.ScanEntry(3, 1030, "XM430-W210", 48, 1_000_000)]

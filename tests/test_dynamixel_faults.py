@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from test_dynamixel import FAST_SYNC_READ, SYNC_WRITE, make_settings, settle
 
-from boresight import config, dynamixel
+from boresight import config
 from boresight.errors import BusError, BusTimeout, ServoError
 from boresight.sim import VirtualBus
+from boresight.unit import bus_from_settings, driver_from_settings
 
 OVERLOAD, OVERHEATING = 0x20, 0x04
 
@@ -32,21 +33,21 @@ def count(bus: VirtualBus, instruction: int) -> int:
 def test_dropped_replies_are_retried_and_counted():
     settings = make_settings(bus={"retries": 10})
     with VirtualBus(settings.sim, settings.bus.baud) as bus, \
-            dynamixel.Driver(settings, bus.port) as driver:
+            driver_from_settings(settings, bus.port) as driver:
         bus.clear_logs()
         bus.set_faults(config.FaultSettings(drop_fraction=0.1, seed=7))
         for _ in range(30):
             driver.write_goals([0.0, 0.0])
             assert driver.read_present().position_ticks.tolist() == [2048, 2048]
-        assert driver.retries > 0
-        assert count(bus, FAST_SYNC_READ) == 30 + driver.retries
+        assert driver.retries_spent > 0
+        assert count(bus, FAST_SYNC_READ) == 30 + driver.retries_spent
         assert count(bus, SYNC_WRITE) == 30  # no reply to lose, never repeated
 
 
 def test_drops_beyond_the_retries_raise_and_leave_the_port_usable():
     settings = make_settings(bus={"retries": 2})
     with VirtualBus(settings.sim, settings.bus.baud) as bus, \
-            dynamixel.Driver(settings, bus.port) as driver:
+            driver_from_settings(settings, bus.port) as driver:
         bus.clear_logs()
         bus.set_faults(config.FaultSettings(drop_fraction=1.0))
         with pytest.raises(BusTimeout, match=r"Fast Sync Read of present state: no reply from "
@@ -62,62 +63,62 @@ def test_corrupt_replies_are_retried_then_reported():
     settings = make_settings(bus={"retries": 10}, sim={"servos": [{"id": 1, "pos": 1111},
                                                                   {"id": 2, "pos": 3000}]})
     with VirtualBus(settings.sim, settings.bus.baud) as bus, \
-            dynamixel.Driver(settings, bus.port) as driver:
+            driver_from_settings(settings, bus.port) as driver:
         bus.set_faults(config.FaultSettings(corrupt_fraction=0.1, seed=3))
         for _ in range(20):
             assert driver.read_present().position_ticks.tolist() == [1111, 3000]
-        assert driver.retries > 0
+        assert driver.retries_spent > 0
         bus.set_faults(config.FaultSettings(corrupt_fraction=1.0))
-        before = driver.retries
+        before = driver.retries_spent
         with pytest.raises(BusError, match="Fast Sync Read of present state"):
             driver.read_present()
-        assert driver.retries - before == 10
+        assert driver.retries_spent - before == 10
 
 
 def test_silent_servo_at_connect_points_to_scan():
     settings = make_settings(sim={"faults": {"silent_ids": [2]}})
     with pytest.raises(BusTimeout, match=r"ping: no reply from servo 2 \(tilt\) .*scan"), \
-            dynamixel.Driver(settings, "sim"):
+            driver_from_settings(settings, "sim"):
         pass
 
 
 def test_servo_going_silent_is_named():
-    with dynamixel.Driver(make_settings(bus={"retries": 1}), "sim") as driver:
-        driver.sim.set_faults(config.FaultSettings(silent_ids=(2,)))
+    with driver_from_settings(make_settings(bus={"retries": 1}), "sim") as driver:
+        driver.link.sim.set_faults(config.FaultSettings(silent_ids=(2,)))
         with pytest.raises(BusTimeout, match=r"not answering a ping: servo 2 \(tilt\)$"):
             driver.read_present()
         assert not driver.bus.port_handler.is_using
 
 
 def test_status_error_becomes_servo_error():
-    with dynamixel.Driver(make_settings(), "sim") as driver:
+    with driver_from_settings(make_settings(), "sim") as driver:
         pan = driver.joints[0]
         with pytest.raises(ServoError, match=r"servo 1 \(pan\) answered data limit error") as info:
             # Past Max Position Limit: the servo refuses (the driver itself never sends this).
             driver.bus.write_items(1, pan.model, {"Goal Position": 4000}, "servo 1 (pan)")
         assert (info.value.servo_id, info.value.status_error) == (1, 6)
-        assert driver.sim.goal_log(1) == []
+        assert driver.link.sim.goal_log(1) == []
 
 
 # -- hardware errors -------------------------------------------------------------------
 
 def test_latched_hardware_error_stops_motion_until_reboot():
-    with dynamixel.Driver(make_settings(), "sim") as driver:
+    with driver_from_settings(make_settings(), "sim") as driver:
         driver.write_goals(np.radians([5.0, 5.0]))
         settle(driver)
-        driver.sim.latch_hardware_error(2, OVERLOAD)
+        driver.link.sim.latch_hardware_error(2, OVERLOAD)
         state = driver.read_present()
         assert state.hardware_error.tolist() == [0, OVERLOAD]
-        goals_before = driver.sim.goal_log(2)
+        goals_before = driver.link.sim.goal_log(2)
         with pytest.raises(ServoError, match=r"servo 2 \(tilt\): hardware error latched: "
                                              r"overload .*boresight reboot 2") as info:
             driver.write_goals(np.radians([10.0, 10.0]))
         assert (info.value.servo_id, info.value.hardware_error) == (2, OVERLOAD)
-        assert driver.sim.goal_log(2) == goals_before
-        assert driver.sim.read_register(2, "Torque Enable") == 0
+        assert driver.link.sim.goal_log(2) == goals_before
+        assert driver.link.sim.read_register(2, "Torque Enable") == 0
         driver.reboot()
         assert driver.read_present().hardware_error.tolist() == [0, 0]
-        assert driver.sim.read_register(2, "Torque Enable") == 1
+        assert driver.link.sim.read_register(2, "Torque Enable") == 1
         driver.write_goals(np.radians([10.0, 10.0]))
         assert settle(driver).position_ticks.tolist() == [2162, 2162]
 
@@ -127,13 +128,14 @@ def test_latched_hardware_error_refuses_connect_but_shows_in_status():
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
         bus.latch_hardware_error(2, OVERHEATING)
         with pytest.raises(ServoError, match=r"servo 2 \(tilt\): hardware error latched: "
-                                             r"overheating"), dynamixel.Driver(settings, bus.port):
+                                             r"overheating"), \
+                driver_from_settings(settings, bus.port):
             pass
-        with dynamixel.Driver(settings, bus.port, configure=False) as driver:
+        with driver_from_settings(settings, bus.port, configure=False) as driver:
             assert [s.hardware_error for s in driver.read_status()] == [0, OVERHEATING]
-        with dynamixel.Bus.from_settings(settings, bus.port) as raw:
+        with bus_from_settings(settings, bus.port) as raw:
             assert raw.reboot(2, "servo 2") == 0
-        with dynamixel.Driver(settings, bus.port) as driver:
+        with driver_from_settings(settings, bus.port) as driver:
             assert driver.torque_on == (True, True)
 
 
@@ -143,7 +145,7 @@ def test_latched_hardware_error_refuses_connect_but_shows_in_status():
 def test_release_policy_turns_torque_off_on_error_and_ctrl_c(exception):
     settings = make_settings(bus={"on_exit": "release"})
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
-        with pytest.raises(exception), dynamixel.Driver(settings, bus.port) as driver:
+        with pytest.raises(exception), driver_from_settings(settings, bus.port) as driver:
             driver.write_goals(np.radians([3.0, 3.0]))
             assert bus.read_register(1, "Torque Enable") == 1
             raise exception
@@ -155,7 +157,7 @@ def test_hold_policy_stays_torqued_and_stops_a_servo_profile_where_it_is():
                              sim={"timing": "realistic"})
     far_ticks = 2048 + 1024  # 90 deg: three seconds away at 30 deg/s
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
-        with pytest.raises(KeyboardInterrupt), dynamixel.Driver(settings, bus.port) as driver:
+        with pytest.raises(KeyboardInterrupt), driver_from_settings(settings, bus.port) as driver:
             assert driver.write_goals(np.radians([90.0, 0.0])).tolist() == [far_ticks, 2048]
             time.sleep(0.2)  # under way (only the order of ticks is asserted)
             raise KeyboardInterrupt
@@ -168,7 +170,7 @@ def test_hold_policy_stays_torqued_and_stops_a_servo_profile_where_it_is():
 def test_hold_policy_on_a_clean_exit_writes_nothing():
     settings = make_settings()
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
-        with dynamixel.Driver(settings, bus.port) as driver:
+        with driver_from_settings(settings, bus.port) as driver:
             driver.write_goals(np.radians([3.0, 3.0]))
             bus.clear_logs()
         assert bus.instruction_log() == []
@@ -185,7 +187,8 @@ def test_ctrl_c_inside_an_sdk_call_never_leaves_the_port_stuck():
 
         previous = signal.signal(signal.SIGALRM, interrupt)
         try:
-            with pytest.raises(KeyboardInterrupt), dynamixel.Driver(settings, bus.port) as driver:
+            with pytest.raises(KeyboardInterrupt), \
+                    driver_from_settings(settings, bus.port) as driver:
                 # Replies late by more than the SDK's timeout: the read retries until the
                 # alarm lands inside the SDK's busy-wait.
                 bus.set_faults(config.FaultSettings(delay_ms=100.0))

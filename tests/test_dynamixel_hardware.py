@@ -18,8 +18,10 @@ import pytest
 from test_dynamixel import make_settings, settle
 
 from boresight import config, dynamixel
+from boresight.codes import DriveMode, OperatingMode
 from boresight.errors import UnreachableTarget
 from boresight.sim import VirtualBus
+from boresight.unit import driver_from_settings
 
 STEP_RAD = math.radians(5.0)
 
@@ -46,17 +48,16 @@ def registers(driver: dynamixel.Driver, index: int, *names: str) -> dict[str, in
 
 def test_connect_configures_every_joint(unit):
     settings, port, _ = unit
-    with dynamixel.Driver(settings, port) as driver:
+    with driver_from_settings(settings, port) as driver:
         assert len(driver.firmware) == 2 and driver.torque_on == (True, True)
         for index in range(2):
             values = registers(driver, index, "Operating Mode", "Drive Mode", "Return Delay Time",
                                "Torque Enable", "Profile Velocity")
-            assert values["Operating Mode"] == driver.operating_modes[index]
-            assert values["Drive Mode"] & (dynamixel.DRIVE_MODE_REVERSE
-                                           | dynamixel.DRIVE_MODE_TIME_BASED) == 0
+            assert values["Operating Mode"] == driver.codec.operating_modes[index]
+            assert values["Drive Mode"] & (DriveMode.REVERSE | DriveMode.TIME_BASED_PROFILE) == 0
             assert values["Return Delay Time"] == settings.bus.return_delay_us // 2
             assert values["Torque Enable"] == 1
-            if driver.operating_modes[index] == dynamixel.POSITION_MODE:
+            if driver.codec.operating_modes[index] == OperatingMode.POSITION:
                 limits = registers(driver, index, "Min Position Limit", "Max Position Limit")
                 assert (limits["Min Position Limit"], limits["Max Position Limit"]) == (
                     driver.min_ticks[index], driver.max_ticks[index])
@@ -64,7 +65,7 @@ def test_connect_configures_every_joint(unit):
 
 def test_goals_land_as_ticks_and_limits_hold(unit):
     settings, port, tolerance_ticks = unit
-    with dynamixel.Driver(settings, port) as driver:
+    with driver_from_settings(settings, port) as driver:
         start_rad = driver.read_present().position_rad
         low = np.array([j.min_rad for j in driver.joints])
         high = np.array([j.max_rad for j in driver.joints])
@@ -84,9 +85,9 @@ def test_goals_land_as_ticks_and_limits_hold(unit):
 def test_release_then_hold(unit):
     settings, port, _ = unit
     release = replace(settings, bus=replace(settings.bus, on_exit="release"))
-    with dynamixel.Driver(release, port):
+    with driver_from_settings(release, port):
         pass
-    with dynamixel.Driver(settings, port, configure=False) as driver:
+    with driver_from_settings(settings, port, configure=False) as driver:
         assert [s.torque_on for s in driver.read_status()] == [False, False]
         driver.configure()
         driver.torque(True)

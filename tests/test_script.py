@@ -11,9 +11,8 @@ import pytest
 
 from boresight import config, script
 from boresight.controller import Controller
-from boresight.dynamixel import Driver
 from boresight.errors import ConfigError, UnreachableTarget
-from boresight.unit import pantilt_from_settings
+from boresight.unit import driver_from_settings, pantilt_from_settings
 
 SETTINGS = config.load()
 PANTILT = pantilt_from_settings(SETTINGS)
@@ -526,11 +525,11 @@ def test_execute_runs_every_kind_and_the_bus_gets_the_planned_goals(tmp_path):
         duration_s = 0.4
         ramp_s = 0.1
     """)
-    with Driver(settings, port="sim") as driver:
+    with driver_from_settings(settings, port="sim") as driver:
         controller = Controller(settings, driver, PANTILT)
         plan = script.plan(steps, settings, PANTILT, start_rad=controller.commanded_rad)
         result = script.execute(plan, controller)
-        goals = np.stack([driver.sim.goal_log(j.servo_id) for j in settings.joints], axis=-1)
+        goals = np.stack([driver.link.sim.goal_log(j.servo_id) for j in settings.joints], axis=-1)
         path_ticks = driver.goal_ticks(plan.segments[3].motion.angles_rad)
         final_ticks = driver.goal_ticks(plan.segments[-1].motion.goal_rad)
         goal_rad = driver.ticks_to_rad(goals)

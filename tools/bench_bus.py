@@ -33,10 +33,11 @@ from collections.abc import Callable
 import dynamixel_sdk as sdk
 import numpy as np
 
-from boresight import config, dynamixel
+from boresight import config
 from boresight.codes import BROADCAST_ID, Instruction
 from boresight.servo_models import model_by_name
 from boresight.sim import VirtualBus, protocol
+from boresight.unit import driver_from_settings
 
 MODEL = model_by_name("XL430-W250")
 GOAL = MODEL.item("Goal Position")
@@ -138,7 +139,7 @@ def driver_and_sdk_cycle_s(bus: VirtualBus, cycles: int, fast: bool
     -------
     (driver cycle times, SDK cycle times, in s; SDK failed transfers, driver retries)
     """
-    with dynamixel.Driver(driver_settings(fast), bus.port) as driver:
+    with driver_from_settings(driver_settings(fast), bus.port) as driver:
         port, ph = driver.bus.port_handler, driver.bus.packet_handler
         sync_write = sdk.GroupSyncWrite(port, ph, GOAL.address, GOAL.size)
         sync_read = sdk.GroupSyncRead(port, ph, STATE_FIRST.address, STATE_LENGTH)
@@ -171,7 +172,7 @@ def driver_and_sdk_cycle_s(bus: VirtualBus, cycles: int, fast: bool
                 run(cycle)
                 times[run].append(time.perf_counter() - start)
         return (np.array(times[driver_cycle]), np.array(times[sdk_cycle]), failures,
-                driver.retries)
+                driver.retries_spent)
 
 
 def measure_driver(cycles: int, repeat: int, timing: str, fast: bool

@@ -44,7 +44,7 @@ from boresight.dynamixel import Driver
 from boresight.sim import protocol
 from boresight.sim.engine import Engine
 from boresight.telemetry import TickLog, TickRecord
-from boresight.unit import pantilt_from_settings
+from boresight.unit import driver_from_settings, pantilt_from_settings
 
 FREE_RUN_HZ = 100_000.0  # far above any reachable rate: every tick runs back to back
 SUSTAINED_OVERRUN_FRACTION = 0.01
@@ -92,16 +92,16 @@ def run_rate(timing: str, rate_hz: float, seconds: float):
     """
     settings = packaged_settings(timing, rate_hz)
     pantilt = pantilt_from_settings(settings)
-    with Driver(settings, port="sim") as driver:
+    with driver_from_settings(settings, port="sim") as driver:
         Controller(settings, driver, pantilt).aim(np.radians([-60.0, -30.0]))
         timed = TimedDriver(driver)
         controller = Controller(settings, timed, pantilt)
         move = controller.plan(np.radians([60.0, 30.0]), duration_s=seconds)
-        driver.sim.clear_logs()
+        driver.link.sim.clear_logs()
         began = time.perf_counter()
         controller.follow(move)
         wall_s = time.perf_counter() - began
-        ceiling_s = tick_wire_time_s(settings, driver.sim.instruction_log())
+        ceiling_s = tick_wire_time_s(settings, driver.link.sim.instruction_log())
     return controller.stats, timed, ceiling_s, wall_s
 
 
@@ -136,7 +136,7 @@ def driver_cycles_per_s(seconds: float) -> float:
     """Back-to-back driver cycles (write_goals + read_present of a sweep), no
     controller: the baseline the free-running loop is compared with."""
     settings = packaged_settings("realistic")
-    with Driver(settings, port="sim") as driver:
+    with driver_from_settings(settings, port="sim") as driver:
         count = max(1, int(seconds * 1000))
         sweep_rad = np.linspace(np.radians([-60.0, -30.0]), np.radians([60.0, 30.0]), count)
         driver.write_goals(sweep_rad[0])

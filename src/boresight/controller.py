@@ -720,7 +720,7 @@ class Controller:
 
     def _mark(self):
         """The counters now, for :meth:`_stats_since`."""
-        return (self.ticker.mark(), self._reads, self._writes, self.driver.retries)
+        return (self.ticker.mark(), self._reads, self._writes, self.driver.retries_spent)
 
     def _stats_since(self, mark) -> LoopStats:
         """Loop statistics of the ticks since ``mark`` (:meth:`_mark`)."""
@@ -735,7 +735,7 @@ class Controller:
                          skipped_ticks=skipped, jitter_p50_s=float(p50),
                          jitter_p99_s=float(p99), jitter_max_s=worst,
                          reads=self._reads - reads, writes=self._writes - writes,
-                         retries=self.driver.retries - retries,
+                         retries=self.driver.retries_spent - retries,
                          cpu_per_tick_s=cpu_s / ticks if ticks else 0.0)
 
 

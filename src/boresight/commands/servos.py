@@ -1,7 +1,7 @@
 """Servo verbs: ``boresight scan``, ``status``, ``torque on|off``, ``reboot [ID]``.
 
-Each opens the configured bus (or ``--port``) through :mod:`boresight.dynamixel`
-and prints one line per servo, or one JSON object with ``--json``.
+Each opens the configured bus (or ``--port``) through :mod:`boresight.unit` and
+prints one line per servo, or one JSON object with ``--json``.
 """
 
 from __future__ import annotations
@@ -10,8 +10,10 @@ import argparse
 import math
 
 from boresight import dynamixel
+from boresight.codes import MAX_ID
 from boresight.commands import emit, load_settings
 from boresight.errors import BusTimeout
+from boresight.unit import bus_from_settings, driver_from_settings
 
 
 def _id_range(text: str) -> range:
@@ -21,8 +23,8 @@ def _id_range(text: str) -> range:
         ids = range(int(low), int(high or low) + 1)
     except ValueError:
         raise argparse.ArgumentTypeError(f"want A-B or N, got {text!r}") from None
-    if not ids or ids.start < 0 or ids.stop - 1 > dynamixel.MAX_ID:
-        raise argparse.ArgumentTypeError(f"ids must lie in 0-{dynamixel.MAX_ID}, got {text!r}")
+    if not ids or ids.start < 0 or ids.stop - 1 > MAX_ID:
+        raise argparse.ArgumentTypeError(f"ids must lie in 0-{MAX_ID}, got {text!r}")
     return ids
 
 
@@ -46,7 +48,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                       help="baud to try, bit/s; repeat for several (default: bus.baud "
                            f"and the factory {dynamixel.FACTORY_BAUD})")
     scan.add_argument("--ids", metavar="A-B", type=_id_range,
-                      default=range(dynamixel.MAX_ID + 1), help="only these IDs (default 0-252)")
+                      default=range(MAX_ID + 1), help="only these IDs (default 0-252)")
     scan.set_defaults(func=run_scan)
 
     status = subparsers.add_parser("status", parents=[common, port],
@@ -69,7 +71,7 @@ def run_scan(args: argparse.Namespace) -> int:
     """Broadcast-ping over the bauds; one line per servo found."""
     settings = load_settings(args)
     bauds = list(dict.fromkeys(args.baud or [settings.bus.baud, dynamixel.FACTORY_BAUD]))
-    with dynamixel.Bus.from_settings(settings, args.port) as bus:
+    with bus_from_settings(settings, args.port) as bus:
         found = dynamixel.scan(bus, bauds, args.ids)
     if not found:
         raise BusTimeout(f"no servo answered on {args.port or settings.bus.port} at "
@@ -86,7 +88,7 @@ def run_scan(args: argparse.Namespace) -> int:
 def run_status(args: argparse.Namespace) -> int:
     """Read and print each joint's state; changes nothing on the servos."""
     settings = load_settings(args)
-    with dynamixel.Driver(settings, args.port, configure=False) as driver:
+    with driver_from_settings(settings, args.port, configure=False) as driver:
         statuses = driver.read_status()
     rows, lines = [], []
     for s in statuses:
@@ -110,7 +112,7 @@ def run_torque(args: argparse.Namespace) -> int:
     """Torque on (configuring the servos first) or off; stays so after exit."""
     settings = load_settings(args)
     on = args.state == "on"
-    with dynamixel.Driver(settings, args.port, configure=False) as driver:
+    with driver_from_settings(settings, args.port, configure=False) as driver:
         if on:
             driver.configure()
         driver.torque(on)
@@ -126,7 +128,7 @@ def run_reboot(args: argparse.Namespace) -> int:
     by_id = {j.servo_id: j for j in settings.joints}
     ids = [args.servo_id] if args.servo_id is not None else list(by_id)
     rows, lines = [], []
-    with dynamixel.Bus.from_settings(settings, args.port) as bus:
+    with bus_from_settings(settings, args.port) as bus:
         for servo_id in ids:
             joint = by_id.get(servo_id)
             where = f"servo {servo_id}" + (f" ({joint.name})" if joint else "")

@@ -1,0 +1,47 @@
+"""The Dynamixel driver: goals out, present state back, through ``dynamixel-sdk``.
+
+This package is the only code that imports ``dynamixel_sdk``. It speaks to
+whatever serial port it is given (a real adapter such as ``/dev/ttyUSB0``, the
+pty of a virtual bus, an in-process port object): the same code either way. It
+takes plain parameters and knows neither the config file nor the simulator;
+:mod:`boresight.unit` builds it from the settings.
+
+Modules, bottom up:
+
+- :mod:`~boresight.dynamixel.port`: :class:`PortLink` (which port, how to open
+  it) and the SDK's port handler with our reply allowance and hooks;
+- :mod:`~boresight.dynamixel.codec`: :class:`JointSpec` and :class:`JointCodec`,
+  rad <-> ticks, limits and operating modes (pure, testable without a bus);
+- :mod:`~boresight.dynamixel.bus`: :class:`Bus`, where the SDK's codes become
+  :mod:`boresight.errors` exceptions (retries, items, ping, reboot, scan,
+  Sync Read/Write, Fast Sync Read replies);
+- :mod:`~boresight.dynamixel.setup`: identify and configure one servo;
+- :mod:`~boresight.dynamixel.driver`: :class:`Driver`, the pan-tilt pair.
+"""
+
+from boresight.dynamixel.bus import (
+    FACTORY_BAUD,
+    Bus,
+    ScanEntry,
+    describe_hardware_error,
+    describe_status_error,
+    hardware_error_names,
+    scan,
+    split_fast_reply,
+)
+from boresight.dynamixel.codec import JointCodec, JointSpec, JointSpecError
+from boresight.dynamixel.driver import Driver, DriverOptions, JointStatus, PresentState
+from boresight.dynamixel.port import (
+    SYSFS_USB_SERIAL,
+    PortHandler,
+    PortLink,
+    latency_timer_ms,
+    warn_latency_timer,
+)
+
+__all__ = [
+    "FACTORY_BAUD", "SYSFS_USB_SERIAL", "Bus", "Driver", "DriverOptions", "JointCodec",
+    "JointSpec", "JointSpecError", "JointStatus", "PortHandler", "PortLink", "PresentState",
+    "ScanEntry", "describe_hardware_error", "describe_status_error", "hardware_error_names",
+    "latency_timer_ms", "scan", "split_fast_reply", "warn_latency_timer",
+]

@@ -1,0 +1,486 @@
+"""The pan-tilt pair on one bus: enter and exit, the torque policy, goals out and
+present state back each tick, and the servos' status."""
+
+from __future__ import annotations
+
+import logging
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from boresight.dynamixel.bus import Bus, describe_hardware_error
+from boresight.dynamixel.codec import JointCodec, JointSpec, JointSpecError
+from boresight.dynamixel.port import PortLink
+from boresight.dynamixel.setup import configure_servo, identify_servo
+from boresight.errors import BusError, BusTimeout, ServoError
+from boresight.servo_models import ServoModel
+
+log = logging.getLogger(__name__)
+
+# Items read by one Sync Read per tick: Moving .. Present Position, contiguous on the X series.
+_PRESENT_FIRST, _PRESENT_LAST = "Moving", "Present Position"
+_STATUS_ITEMS = ("Torque Enable", "Hardware Error Status", "Present Position",
+                 "Present Input Voltage", "Present Temperature")
+
+
+@dataclass(frozen=True)
+class DriverOptions:
+    """How the driver talks to the bus and leaves the servos.
+
+    Attributes
+    ----------
+    baud : int
+        Baud rate, bit/s.
+    retry_budget : int
+        Extra attempts of an instruction after a transient fault.
+    return_delay_us : int
+        Return Delay Time to configure, us.
+    servo_profile : {"stream", "servo"}
+        Who shapes the motion: the host's streamed goals (Profile Velocity and
+        Acceleration 0), or the servo's profile from the joints' limits.
+    fast_read : bool
+        Use Fast Sync Read where every servo's firmware has it.
+    on_exit : {"hold", "release"}
+        The torque policy on exit (see :meth:`Driver.__exit__`).
+    """
+
+    baud: int
+    retry_budget: int
+    return_delay_us: int
+    servo_profile: Literal["stream", "servo"]
+    fast_read: bool
+    on_exit: Literal["hold", "release"]
+
+
+@dataclass(frozen=True)
+class PresentState:
+    """What one (Fast) Sync Read returned, per joint (pan, tilt).
+
+    Attributes
+    ----------
+    position_ticks : ndarray, shape (2,), int64
+        Present Position, the servo's ticks.
+    position_rad : ndarray, shape (2,)
+        Joint angles, rad.
+    velocity_rad_s : ndarray, shape (2,)
+        Joint velocities, rad/s.
+    moving : ndarray, shape (2,), bool
+        The servo's Moving flag.
+    hardware_error : ndarray, shape (2,), int
+        Hardware Error Status bits (0 unless the status packet raised the alert).
+    """
+
+    position_ticks: np.ndarray
+    position_rad: np.ndarray
+    velocity_rad_s: np.ndarray
+    moving: np.ndarray
+    hardware_error: np.ndarray
+
+
+@dataclass(frozen=True)
+class JointStatus:
+    """One joint as ``boresight status`` shows it.
+
+    Attributes
+    ----------
+    joint : JointSpec
+    firmware : int
+        Firmware Version register.
+    position_ticks : int
+    position_rad : float
+    temperature_c : int
+        Present Temperature, degrees Celsius.
+    voltage_v : float
+        Present Input Voltage, V.
+    torque_on : bool
+    hardware_error : int
+        Hardware Error Status bits.
+    """
+
+    joint: JointSpec
+    firmware: int
+    position_ticks: int
+    position_rad: float
+    temperature_c: int
+    voltage_v: float
+    torque_on: bool
+    hardware_error: int
+
+
+#: Shared by every PresentState without hardware errors (read-only, so safe to share).
+_NO_ERRORS = np.zeros(2, dtype=np.int64)
+_NO_ERRORS.flags.writeable = False
+
+
+def _layout(model: ServoModel, start: int, names: Sequence[str]) -> struct.Struct:
+    """A little-endian struct that unpacks the ``names`` (in address order) from
+    a block read at ``start``: 1-byte items unsigned, 2- and 4-byte signed."""
+    fmt, at = "<", start
+    for name in names:
+        item = model.item(name)
+        fmt += "x" * (item.address - at) + {1: "B", 2: "h", 4: "i"}[item.size]
+        at = item.address + item.size
+    return struct.Struct(fmt)
+
+
+def _where(joint: JointSpec) -> str:
+    return f"servo {joint.servo_id} ({joint.name})"
+
+
+class Driver:
+    """The pan-tilt pair on one bus; a context manager.
+
+    Parameters
+    ----------
+    codec : JointCodec
+        The joints (IDs, models, limits, zero ticks, directions) and their conversions.
+    link : PortLink
+        The serial port to open.
+    options : DriverOptions
+        Baud, retries, servo setup and the torque policy.
+    configure : bool
+        True (default): on enter, configure the servos and turn torque on, and
+        apply the torque policy (``options.on_exit``) on exit. False: open and
+        identify only, write nothing, and leave torque alone on exit (for
+        ``status``, ``torque`` and inspection).
+
+    Raises
+    ------
+    JointSpecError
+        (at construction) The joints' models lay out the per-tick items differently.
+
+    Notes
+    -----
+    In extended mode the servo counts turns only while powered: after power-up
+    it reports its position within its first turn (0 .. 4095 ticks on the X
+    series), so the turn the unit is in is taken to be that one. Power the unit
+    up with such a joint inside its servo's first turn: for the default
+    ``zero_ticks`` (the centre), within half a turn of the joint's zero. At
+    connect (and after :meth:`reboot`) a count outside the joint's limits is
+    refused before torque goes on; a unit powered up a whole turn away whose
+    count still falls inside the limits cannot be told apart.
+    """
+
+    def __init__(self, codec: JointCodec, link: PortLink, options: DriverOptions, *,
+                 configure: bool = True):
+        self.codec = codec
+        self.joints = codec.joints
+        self.options = options
+        self._configure_on_enter = configure
+        self.bus = Bus(link, options.baud, retry_budget=options.retry_budget)
+        self._ids = [j.servo_id for j in self.joints]
+        self._wheres = [_where(j) for j in self.joints]
+        self._group_where = ", ".join(self._wheres)
+        first_model = self.joints[0].model
+        goal, first, last = (first_model.item(name)
+                             for name in ("Goal Position", _PRESENT_FIRST, _PRESENT_LAST))
+        self._goal_address = goal.address
+        self._read_start = first.address
+        self._read_length = last.address + last.size - first.address
+        # Wire bytes of a (Fast) Sync Read request and its (first) reply: the
+        # request is 14 + one per ID; a status packet 11 + data; a Fast Sync Read
+        # reply 8 + per servo error, ID, data and CRC.
+        request = 14 + len(self.joints)
+        self._sync_read_wire_bytes = request + 11 + self._read_length
+        self._fast_read_wire_bytes = request + 8 + len(self.joints) * (4 + self._read_length)
+        self._present_layout = _layout(first_model, first.address,
+                                       ("Moving", "Present Velocity", "Present Position"))
+        self._goals_layout = struct.Struct("<" + "Bi" * len(self.joints))
+        for joint in self.joints[1:]:
+            if any(joint.model.item(n) != first_model.item(n)
+                   for n in ("Goal Position", _PRESENT_FIRST, "Present Velocity",
+                             _PRESENT_LAST)):
+                raise JointSpecError(f"{joint.model.name} and {first_model.name} lay out "
+                                     f"Goal/Present items differently; one Sync Read cannot "
+                                     f"serve both", joint.name, "model")
+        #: Firmware Version per joint (after enter).
+        self.firmware: tuple[int, ...] = ()
+        #: True if reads use Fast Sync Read (every servo's firmware supports it).
+        self.fast_read = False
+        self._hardware_error = [0, 0]
+        #: The ticks of the last goals sent, shape (2,), or None.
+        self.last_goal_ticks: np.ndarray | None = None
+        self._torque_on = [False, False]
+
+    # -- the codec's conversions, as the controller uses them --------------------------
+
+    @property
+    def min_ticks(self) -> np.ndarray:
+        """The codec's lowest in-limit tick per joint."""
+        return self.codec.min_ticks
+
+    @property
+    def max_ticks(self) -> np.ndarray:
+        """The codec's highest in-limit tick per joint."""
+        return self.codec.max_ticks
+
+    def goal_ticks(self, angles_rad: Any) -> np.ndarray:
+        """Joint angles -> goal ticks: :meth:`JointCodec.goal_ticks`."""
+        return self.codec.goal_ticks(angles_rad)
+
+    def ticks_to_rad(self, ticks: Any) -> np.ndarray:
+        """Servo ticks -> joint angles: :meth:`JointCodec.ticks_to_rad`."""
+        return self.codec.ticks_to_rad(ticks)
+
+    # -- session -----------------------------------------------------------------------
+
+    @property
+    def link(self) -> PortLink:
+        """The port this driver opens, as it was given (a caller's link may carry more)."""
+        return self.bus.link
+
+    @property
+    def retries_spent(self) -> int:
+        """Communication retries spent so far."""
+        return self.bus.retries_spent
+
+    @property
+    def hardware_error(self) -> np.ndarray:
+        """Latched Hardware Error Status per joint, as last seen; shape (2,), int64."""
+        return np.array(self._hardware_error, dtype=np.int64)
+
+    @property
+    def torque_on(self) -> tuple[bool, bool]:
+        """Torque Enable per joint, as last written or read."""
+        return (self._torque_on[0], self._torque_on[1])
+
+    def __enter__(self) -> Driver:
+        self.bus.open()
+        try:
+            self.identify()
+            if self._configure_on_enter:
+                self.configure()
+                self.torque(True)
+        except BaseException:
+            self.bus.close()
+            raise
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, traceback: Any) -> None:
+        try:
+            if self._configure_on_enter:
+                self._apply_torque_policy(failed=exc_type is not None)
+        finally:
+            self.bus.close()
+
+    def _apply_torque_policy(self, failed: bool) -> None:
+        """``release``: torque off. ``hold``: stay torqued; after an error or Ctrl-C,
+        where the unit is now (a servo-side profile would otherwise run on to the
+        last goal). Best effort: a failure here is logged, not raised over the
+        original error."""
+        try:
+            if self.options.on_exit == "release":
+                self.torque(False)
+            elif failed and any(self._torque_on) and self.last_goal_ticks is not None:
+                present = self.read_present().position_ticks
+                self._send_goals(np.clip(present, self.codec.min_ticks, self.codec.max_ticks))
+        except (BusError, ServoError) as error:
+            log.warning("torque policy %r on exit failed: %s", self.options.on_exit, error)
+
+    def identify(self) -> None:
+        """Identify each joint's servo (:func:`~boresight.dynamixel.setup.identify_servo`),
+        note any latched hardware error; choose Fast Sync Read or Sync Read.
+
+        Raises
+        ------
+        BusTimeout
+            A servo does not answer.
+        JointSpecError
+            A servo's model differs from the joint's, or is not supported.
+        """
+        firmware = []
+        for index, joint in enumerate(self.joints):
+            version, torque_on = identify_servo(self.bus, joint, self._wheres[index])
+            firmware.append(version)
+            self._torque_on[index] = torque_on
+            self._note_hardware_error(index)
+        self.firmware = tuple(firmware)
+        self.fast_read = self.options.fast_read and all(
+            fw >= joint.model.fast_read_min_firmware
+            for fw, joint in zip(firmware, self.joints, strict=True))
+
+    def _note_hardware_error(self, index: int) -> None:
+        """After a status with the alert bit, read and keep Hardware Error Status."""
+        joint = self.joints[index]
+        if joint.servo_id not in self.bus.alerts:
+            self._hardware_error[index] = 0
+        elif not self._hardware_error[index]:
+            self._hardware_error[index] = self.bus.read_items(
+                joint.servo_id, joint.model, ["Hardware Error Status"],
+                self._wheres[index])["Hardware Error Status"]
+
+    def check_hardware_errors(self) -> None:
+        """Raise :class:`ServoError` (decoded) if a servo has a latched hardware error."""
+        for index, bits in enumerate(self._hardware_error):
+            if bits:
+                joint = self.joints[index]
+                raise ServoError(f"{self._wheres[index]}: hardware error latched: "
+                                 f"{describe_hardware_error(bits)} (Hardware Error Status "
+                                 f"0x{bits:02x}); torque is off; fix the cause, then run "
+                                 f"boresight reboot {joint.servo_id}", joint.servo_id,
+                                 hardware_error=bits)
+
+    def configure(self) -> None:
+        """Bring each servo to the joints and options
+        (:func:`~boresight.dynamixel.setup.configure_servo`), writing only what differs.
+
+        Raises
+        ------
+        ServoError
+            A hardware error is latched, or a servo rejected a write.
+        UnreachableTarget
+            An extended-mode joint counts a position outside its limits.
+        """
+        self.check_hardware_errors()
+        for index in range(len(self.joints)):
+            self._torque_on[index] = configure_servo(
+                self.bus, self.codec, index, self._wheres[index],
+                return_delay_us=self.options.return_delay_us,
+                servo_profile=self.options.servo_profile)
+
+    def torque(self, on: bool) -> None:
+        """Torque on or off on both servos (writing only where it differs).
+
+        Raises
+        ------
+        ServoError
+            ``on`` while a hardware error is latched.
+        """
+        if on:
+            self.check_hardware_errors()
+        for index, joint in enumerate(self.joints):
+            if self._torque_on[index] != on:
+                self.bus.write_items(joint.servo_id, joint.model, {"Torque Enable": int(on)},
+                                     self._wheres[index])
+                self._torque_on[index] = on
+
+    # -- per tick ----------------------------------------------------------------------
+
+    def write_goals(self, angles_rad: Any) -> np.ndarray:
+        """Send both goals in one Sync Write.
+
+        Parameters
+        ----------
+        angles_rad : array_like, shape (2,)
+            (pan, tilt), rad.
+
+        Returns
+        -------
+        ndarray, shape (2,), int64
+            The ticks sent.
+
+        Raises
+        ------
+        UnreachableTarget
+            An angle is outside its limits (nothing is sent).
+        ServoError
+            A hardware error was latched at the last read (nothing is sent).
+        BusError
+            The instruction could not be sent.
+        """
+        ticks = self.codec.goal_ticks(angles_rad)
+        if ticks.shape != (2,):
+            raise ValueError(f"write_goals takes one (pan, tilt) pair, got shape {ticks.shape}")
+        if any(self._hardware_error):
+            self.check_hardware_errors()
+        self._send_goals(ticks)
+        return ticks
+
+    def _send_goals(self, ticks: np.ndarray) -> None:
+        (t0, t1), (id0, id1) = ticks.tolist(), self._ids
+        param = self._goals_layout.pack(id0, t0, id1, t1)
+        self.bus.sync_write(self._goal_address, 4, param, "Sync Write of Goal Position",
+                            self._group_where)
+        self.last_goal_ticks = ticks
+
+    def read_present(self) -> PresentState:
+        """Read both servos' present state in one Fast Sync Read (or Sync Read).
+
+        A hardware error shows in ``hardware_error`` (and makes the next
+        :meth:`write_goals` raise), it does not raise here.
+
+        Raises
+        ------
+        BusTimeout, BusError
+            No valid reply after every retry.
+        """
+        what = "Fast Sync Read of present state" if self.fast_read else \
+            "Sync Read of present state"
+        wire_bytes = self._fast_read_wire_bytes if self.fast_read else \
+            self._sync_read_wire_bytes
+        try:
+            replies = self.bus.sync_read(self._ids, self._read_start, self._read_length,
+                                         fast=self.fast_read, wire_bytes=wire_bytes, what=what,
+                                         where=self._group_where)
+        except BusError as error:
+            raise self._name_silent_servos(error) from None
+        fields = []  # per servo: (moving, velocity units, position ticks)
+        for index, (data, error) in enumerate(replies):
+            if error or self.bus.alerts:
+                self.bus.check_status(self._ids[index], error, what, self._wheres[index])
+                self._note_hardware_error(index)
+            fields.append(self._present_layout.unpack(data))
+        (moving0, velocity0, ticks0), (moving1, velocity1, ticks1) = fields
+        position_ticks = np.array((ticks0, ticks1), dtype=np.int64)
+        return PresentState(
+            position_ticks=position_ticks,
+            position_rad=self.codec.ticks_to_rad(position_ticks),
+            velocity_rad_s=self.codec.velocity_rad_s((velocity0, velocity1)),
+            moving=np.array((moving0 != 0, moving1 != 0)),
+            hardware_error=self.hardware_error if any(self._hardware_error) else _NO_ERRORS)
+
+    def _name_silent_servos(self, error: BusError) -> BusError:
+        """After a failed group read, ping each servo once to say which is silent."""
+        silent = []
+        for joint, where in zip(self.joints, self._wheres, strict=True):
+            try:
+                self.bus.ping(joint.servo_id, where, retry_budget=0)
+            except BusTimeout:
+                silent.append(where)
+            except (BusError, ServoError):
+                continue  # answers, if badly: not silent
+        if not silent:
+            return error
+        return BusTimeout(f"{error}; not answering a ping: {', '.join(silent)}")
+
+    def reboot(self) -> None:
+        """Reboot both servos (clearing latched hardware errors), wait until they
+        answer, identify them again, and (for a configuring driver) configure and
+        turn torque back on, since a reboot resets RAM and leaves torque off.
+
+        Raises
+        ------
+        ServoError
+            A hardware error is still latched after the reboot.
+        """
+        for index, joint in enumerate(self.joints):
+            self.bus.reboot(joint.servo_id, self._wheres[index], joint.model)
+        self._hardware_error = [0, 0]
+        self.identify()
+        self.check_hardware_errors()
+        if self._configure_on_enter:
+            self.configure()
+            self.torque(True)
+
+    # -- status ------------------------------------------------------------------------
+
+    def read_status(self) -> list[JointStatus]:
+        """Per joint: position, temperature, input voltage, torque and hardware errors."""
+        readings = [self.bus.read_items(j.servo_id, j.model, _STATUS_ITEMS, where)
+                    for j, where in zip(self.joints, self._wheres, strict=True)]
+        angles_rad = self.codec.ticks_to_rad([r["Present Position"] for r in readings]).tolist()
+        statuses = []
+        for index, (joint, values) in enumerate(zip(self.joints, readings, strict=True)):
+            self._hardware_error[index] = values["Hardware Error Status"]
+            self._torque_on[index] = values["Torque Enable"] == 1
+            statuses.append(JointStatus(
+                joint=joint, firmware=self.firmware[index],
+                position_ticks=values["Present Position"], position_rad=angles_rad[index],
+                temperature_c=values["Present Temperature"],
+                voltage_v=values["Present Input Voltage"] / 10.0,
+                torque_on=self._torque_on[index],
+                hardware_error=values["Hardware Error Status"]))
+        return statuses

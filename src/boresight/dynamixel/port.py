@@ -1,0 +1,127 @@
+"""The serial port the driver opens: what it is (:class:`PortLink`), the SDK's port
+handler with our reply allowance and two hooks (:class:`PortHandler`), and the USB
+latency timer of an adapter behind it.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import serial
+from dynamixel_sdk.port_handler import LATENCY_TIMER
+from dynamixel_sdk.port_handler import PortHandler as SdkPortHandler
+
+log = logging.getLogger(__name__)
+
+#: Where Linux shows a USB serial adapter's latency timer (FTDI).
+SYSFS_USB_SERIAL = "/sys/bus/usb-serial/devices"
+
+_latency_warned: set[str] = set()
+
+
+@dataclass(frozen=True)
+class PortLink:
+    """Where the driver's serial port is and how to open it.
+
+    Attributes
+    ----------
+    name : str
+        The device (``/dev/ttyUSB0``, ``/dev/serial/by-id/...``, ``COM3``, a pty).
+    reply_margin_ms : float or None
+        How long past its wire time a reply may take before it counts as lost, ms;
+        None: as the adapter's latency timer needs (:func:`adapter_reply_margin_ms`).
+    open_serial : callable or None
+        Opens the port as ``serial.Serial`` would (same keywords); None: ``serial.Serial``.
+    clock_s : callable () -> float, or None
+        The clock reply timeouts are measured on, s; None: the SDK's (wall time).
+    """
+
+    name: str
+    reply_margin_ms: float | None = None
+    open_serial: Callable[..., Any] | None = None
+    clock_s: Callable[[], float] | None = None
+
+
+class PortHandler(SdkPortHandler):
+    """The SDK's port handler, waiting for a reply as long as the port needs.
+
+    The SDK allows the wire time plus ``2 * LATENCY_TIMER + 2`` ms, with the FTDI
+    default of 16 ms, so every lost reply costs 34 ms; here the allowance past
+    the wire time is ``reply_margin_ms``.
+
+    Parameters
+    ----------
+    port_name : str
+        The device to open.
+    reply_margin_ms : float
+        Allowance past a reply's wire time, ms.
+    open_serial : callable or None
+        Called as ``open_serial(port=..., baudrate=..., bytesize=8, timeout=0)`` to
+        open the port, instead of ``serial.Serial``.
+    clock_s : callable () -> float, or None
+        Replaces the SDK's wall clock (its milliseconds are ``clock_s() * 1000``).
+    """
+
+    def __init__(self, port_name: str, reply_margin_ms: float, *,
+                 open_serial: Callable[..., Any] | None = None,
+                 clock_s: Callable[[], float] | None = None):
+        super().__init__(port_name)
+        self.reply_margin_ms = reply_margin_ms
+        self._open_serial = open_serial or serial.Serial
+        self._clock_s = clock_s
+
+    def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 - the SDK's name
+        if self.is_open:
+            self.closePort()
+        self.ser = self._open_serial(port=self.port_name, baudrate=self.baudrate,
+                                     bytesize=serial.EIGHTBITS, timeout=0)
+        self.is_open = True
+        self.ser.reset_input_buffer()
+        self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
+        return True
+
+    def getCurrentTime(self) -> float:  # noqa: N802 - the SDK's name
+        if self._clock_s is None:
+            return super().getCurrentTime()
+        return round(self._clock_s() * 1e9) / 1e6
+
+    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 - the SDK's name
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = self.tx_time_per_byte * packet_length + self.reply_margin_ms
+
+
+def latency_timer_ms(port: str, sysfs_root: str = SYSFS_USB_SERIAL) -> int | None:
+    """The USB latency timer of a Linux FTDI adapter behind ``port``, ms; None if unknown.
+
+    ``port`` may be a symlink (``/dev/serial/by-id/...``); only the tty name matters.
+    """
+    tty = os.path.basename(os.path.realpath(port))
+    try:
+        with open(os.path.join(sysfs_root, tty, "latency_timer"), encoding="ascii") as file:
+            return int(file.read().strip())
+    except (OSError, ValueError):
+        return None
+
+
+def adapter_reply_margin_ms(port: str, sysfs_root: str = SYSFS_USB_SERIAL) -> float:
+    """The reply allowance an adapter needs, ms: twice its latency timer (read from
+    sysfs where Linux shows it, else the SDK's FTDI default of 16 ms) plus 2 ms, as
+    the SDK reckons."""
+    latency_ms = latency_timer_ms(port, sysfs_root)
+    return 2.0 * (LATENCY_TIMER if latency_ms is None else latency_ms) + 2.0
+
+
+def warn_latency_timer(port: str, sysfs_root: str = SYSFS_USB_SERIAL) -> bool:
+    """Warn once per port if its FTDI latency timer is above 1 ms; True if it warned."""
+    latency_ms = latency_timer_ms(port, sysfs_root)
+    if latency_ms is None or latency_ms <= 1 or port in _latency_warned:
+        return False
+    _latency_warned.add(port)
+    tty = os.path.basename(os.path.realpath(port))
+    log.warning("%s: USB latency timer is %d ms, so every reply waits up to that long; fix: "
+                "echo 1 | sudo tee %s/%s/latency_timer", port, latency_ms, sysfs_root, tty)
+    return True
