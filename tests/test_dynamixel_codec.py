@@ -134,6 +134,9 @@ def test_limits_outside_the_position_range_name_the_joint_and_field():
     assert (info.value.joint, info.value.field) == ("pan", "zero_ticks")
     with pytest.raises(JointSpecError, match=r"^pan\.max_rad: .*beyond the extended position"):
         make_codec(pan={"min_deg": -200.0, "max_deg": 100_000.0})
+    with pytest.raises(JointSpecError, match=r"^tilt\.max_rad: limits \[10\.2, 10\.25\] deg hold "
+                                             r"no tick of the servo \(one tick is 0\.088 deg\)"):
+        make_codec(tilt={"min_deg": 10.2, "max_deg": 10.25})
 
 
 def test_the_root_names_the_config_file_and_key():

@@ -22,8 +22,7 @@ from boresight.kinematics import PanTilt
 SIM_REPLY_MARGIN_MS = 250.0
 
 #: The config key (under ``joints.<name>``) each :class:`dynamixel.JointSpec` field comes from.
-_JOINT_KEYS = {"model": "model", "zero_ticks": "zero_ticks", "min_rad": "min_deg",
-               "max_rad": "max_deg"}
+_JOINT_KEYS = {"model": "model", "zero_ticks": "zero_ticks", "max_rad": "max_deg"}
 
 
 def pantilt_from_settings(settings: config.Settings) -> PanTilt:
