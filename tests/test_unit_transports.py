@@ -52,3 +52,15 @@ def test_a_bad_joint_fails_before_the_virtual_bus_starts(monkeypatch):
     with pytest.raises(ConfigError, match=r"^test\.toml: joints\.pan\.zero_ticks: "), \
             unit.driver_from_settings(make_settings(pan={"zero_ticks": 0})):
         pass
+
+
+def test_inprocess_is_the_virtual_bus_in_this_process_through_the_same_driver():
+    settings = make_settings()
+    with unit.driver_from_settings(settings, "inprocess") as driver:
+        sim = driver.link.sim
+        assert driver.link.name == "inprocess" and driver.link.open_serial == sim.open_serial
+        ticks = driver.write_goals([0.1, -0.05])
+        assert sim.goal_log(settings.pan.servo_id)[-1] == ticks[0]
+        assert sim.goal_log(settings.tilt.servo_id)[-1] == ticks[1]
+        assert driver.read_present().position_ticks.shape == (2,)
+    assert not sim.alive

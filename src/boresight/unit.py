@@ -75,9 +75,22 @@ def _spawned_virtual_bus(settings: config.Settings, port: str, stack: contextlib
     return Transport(sim.port, SIM_REPLY_MARGIN_MS + 2.0 * settings.sim.usb_latency_ms, sim=sim)
 
 
+def _in_process_virtual_bus(settings: config.Settings, port: str,
+                            stack: contextlib.ExitStack) -> Transport:
+    """A :class:`~boresight.sim.inprocess.InProcessBus` from ``settings.sim`` in this
+    process, behind a pyserial port on the real clock; stopped when the transport closes.
+    A servo there never answers late, so a reply is lost only by a fault."""
+    from boresight.sim.inprocess import open_inprocess
+
+    sim = stack.enter_context(open_inprocess(settings.sim, settings.bus.baud))
+    return Transport(sim.port, SIM_REPLY_MARGIN_MS, open_serial=sim.open_serial,
+                     clock_s=sim.clock_s, sim=sim)
+
+
 #: Port names with a transport of their own; any other name is a serial device.
 TRANSPORTS: dict[str, Callable[[config.Settings, str, contextlib.ExitStack], Transport]] = {
     "sim": _spawned_virtual_bus,
+    "inprocess": _in_process_virtual_bus,
 }
 
 
