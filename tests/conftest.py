@@ -54,3 +54,114 @@ def no_leaked_ports_or_processes():
         time.sleep(0.02)
     assert not leaked_ttys, f"test left ports open: {sorted(leaked_ttys)}"
     assert not leaked_kids, f"test left child processes running: {sorted(leaked_kids)}"
+
+
+# -- the loop: shared factories of the ticker, controller, tracking and script tests
+
+
+class FakeClock:
+    """A monotonic clock that moves only when slept on, worked on or read.
+
+    ``overshoot_s`` models time.sleep waking late; every read costs ``read_cost_s``
+    so a spin loop on it terminates.
+    """
+
+    def __init__(self, overshoot_s: float = 0.0, read_cost_s: float = 1e-7):
+        self.now = 1000.0
+        self.overshoot_s = overshoot_s
+        self.read_cost_s = read_cost_s
+        self.sleeps: list[float] = []
+
+    def __call__(self) -> float:
+        self.now += self.read_cost_s
+        return self.now
+
+    def sleep(self, duration_s: float) -> None:
+        self.sleeps.append(duration_s)
+        self.now += duration_s + self.overshoot_s
+
+    def work(self, duration_s: float) -> None:
+        self.now += duration_s
+
+
+class TickRecorder:
+    """An ``on_tick`` hook that keeps every record (and can interrupt at a tick)."""
+
+    def __init__(self, interrupt_at: int | None = None):
+        self.records = []
+        self.interrupt_at = interrupt_at
+
+    def __call__(self, record):
+        self.records.append(record)
+        if len(self.records) == self.interrupt_at:
+            raise KeyboardInterrupt
+
+    @property
+    def sent(self):
+        """The goal ticks of every tick that wrote, shape (writes, 2)."""
+        import numpy as np
+
+        return np.array([r.goal_ticks for r in self.records if r.wrote]).reshape(-1, 2)
+
+
+def _instant_settings(**sections):
+    """The packaged unit with ``instant`` bus timing and section overrides
+    (``controller={"rate_hz": 200.0}``)."""
+    from pathlib import Path
+
+    from boresight import config
+
+    packaged = Path(config.__file__).parent / "data" / "pantilt.toml"
+    data = config.tomllib.loads(packaged.read_text())
+    data["sim"]["timing"] = "instant"
+    for section, values in sections.items():
+        data.setdefault(section, {}).update(values)
+    return config.from_dict(data, "test")
+
+
+def _make_controller(settings, driver, pantilt, **loop_options):
+    """A Controller on ``settings``' options; ``loop_options`` as Controller takes them
+    (``clock``, ``sleep``, ``log``, ``on_tick``)."""
+    from boresight.controller import Controller
+    from boresight.unit import controller_options_from_settings
+
+    return Controller(controller_options_from_settings(settings), driver, pantilt,
+                      **loop_options)
+
+
+@pytest.fixture
+def fake_clock():
+    """The :class:`FakeClock` class: call it for a clock (``fake_clock(overshoot_s=3e-4)``)."""
+    return FakeClock
+
+
+@pytest.fixture
+def tick_recorder():
+    """The :class:`TickRecorder` class: call it for an ``on_tick`` hook."""
+    return TickRecorder
+
+
+@pytest.fixture
+def instant_settings():
+    """A factory of the packaged unit's settings with instant bus timing and overrides."""
+    return _instant_settings
+
+
+@pytest.fixture
+def make_controller():
+    """A factory of controllers: ``make_controller(settings, driver, pantilt, **options)``."""
+    return _make_controller
+
+
+@pytest.fixture
+def write_script(tmp_path):
+    """A factory: write dedented TOML ``text`` to ``folder / name`` (default the test's
+    tmp_path, ``s.toml``) and return the path."""
+    import textwrap
+
+    def write(text: str, name: str = "s.toml", folder=None):
+        path = (tmp_path if folder is None else folder) / name
+        path.write_text(textwrap.dedent(text))
+        return path
+
+    return write

@@ -12,7 +12,6 @@ import boresight.dynamixel
 from boresight import cli, config
 from boresight.commands import run as run_command
 from boresight.telemetry import read_tick_log
-from boresight.unit import pantilt_from_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
@@ -203,34 +202,3 @@ def test_a_move_that_does_not_settle_exits_1(tmp_path, capsys):
     captured = capsys.readouterr()
     assert json.loads(captured.out)["settled"] is False
     assert captured.err.startswith("boresight run: a move did not settle within 0 s")
-
-
-def test_ctrl_c_mid_run_restores_the_hook_and_leaves_a_complete_log(tmp_path):
-    import numpy as np
-
-    from boresight import script
-    from boresight.controller import Controller
-    from boresight.telemetry import TickLog
-
-    settings = config.load()
-    pantilt = pantilt_from_settings(settings)
-    steps = script.from_dict({"steps": [{"pan_tilt_deg": [40, 0]}, {"dwell_s": 5.0}]})
-    seen = []
-
-    def interrupt_after_50(record):
-        seen.append(record)
-        if len(seen) == 50:
-            raise KeyboardInterrupt
-
-    log_path = tmp_path / "ticks.csv"
-    with boresight.dynamixel.Driver(settings, port="sim") as driver, TickLog(log_path) as log:
-        controller = Controller(settings, driver, pantilt, log=log, on_tick=interrupt_after_50)
-        plan = script.plan(steps, settings, pantilt, start_rad=controller.commanded_rad)
-        with pytest.raises(KeyboardInterrupt):
-            script.execute(plan, controller)
-        assert controller.on_tick is interrupt_after_50
-        sent = driver.sim.goal_log(settings.pan.servo_id)
-    ticks = read_tick_log(log_path)
-    assert len(ticks["t_s"]) == 50
-    assert sent[-1] == int(ticks["pan_goal_ticks"][-1])
-    assert np.all(np.diff(ticks["t_s"]) > 0)

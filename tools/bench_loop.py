@@ -39,12 +39,12 @@ import numpy as np
 
 from boresight import config
 from boresight.codes import Instruction
-from boresight.controller import Controller, Ticker
 from boresight.dynamixel import Driver
 from boresight.sim import protocol
 from boresight.sim.engine import Engine
 from boresight.telemetry import TickLog, TickRecord
-from boresight.unit import pantilt_from_settings
+from boresight.ticker import Ticker
+from boresight.unit import controller_from_settings, pantilt_from_settings
 
 FREE_RUN_HZ = 100_000.0  # far above any reachable rate: every tick runs back to back
 SUSTAINED_OVERRUN_FRACTION = 0.01
@@ -93,10 +93,10 @@ def run_rate(timing: str, rate_hz: float, seconds: float):
     settings = packaged_settings(timing, rate_hz)
     pantilt = pantilt_from_settings(settings)
     with Driver(settings, port="sim") as driver:
-        Controller(settings, driver, pantilt).aim(np.radians([-60.0, -30.0]))
+        controller_from_settings(settings, driver, pantilt).move_to(np.radians([-60.0, -30.0]))
         timed = TimedDriver(driver)
-        controller = Controller(settings, timed, pantilt)
-        move = controller.plan(np.radians([60.0, 30.0]), duration_s=seconds)
+        controller = controller_from_settings(settings, timed, pantilt)
+        move = controller.plan_move(np.radians([60.0, 30.0]), duration_s=seconds)
         driver.sim.clear_logs()
         began = time.perf_counter()
         controller.follow(move)

@@ -315,7 +315,7 @@ def load(path: str | os.PathLike | None = None) -> Settings:
 
 def from_dict(data: dict[str, Any], path: str = "<settings>") -> Settings:
     """Validate an already-parsed TOML document; ``path`` names it in errors."""
-    root = _Table(data, path, "")
+    root = Table(data, path, "")
     mount = _mount(root.table("mount"))
     bus = _bus(root.table("bus"))
     joints = root.table("joints")
@@ -356,11 +356,12 @@ def parse_servo_spec(spec: str) -> SimServoSettings:
         else:
             raise ConfigError(f"unexpected field {part!r} (want KEY=VALUE)",
                               key=f"--servo {spec}")
-    return _sim_servo(_Table(entry, "--servo", spec))
+    return _sim_servo(Table(entry, "--servo", spec))
 
 
-class _Table:
-    """One TOML table being validated: typed getters that name file and key."""
+class Table:
+    """One TOML table being validated (of a config or a script file): typed getters
+    whose errors name the file and the dotted key; :meth:`done` refuses unknown keys."""
 
     def __init__(self, data: Any, path: str, key: str):
         self.path = path
@@ -370,11 +371,12 @@ class _Table:
         self.data = data
         self.used: set[str] = set()
 
-    def _dotted(self, key: str) -> str:
+    def dotted(self, key: str) -> str:
+        """``key`` of this table as a dotted key from the file's root."""
         return f"{self.key}.{key}" if self.key else key
 
     def error(self, key: str, message: str) -> ConfigError:
-        return ConfigError(message, self.path, self._dotted(key))
+        return ConfigError(message, self.path, self.dotted(key))
 
     def has(self, key: str) -> bool:
         return key in self.data
@@ -383,10 +385,10 @@ class _Table:
         self.used.add(key)
         return self.data.get(key, default)
 
-    def table(self, key: str, required: bool = False) -> _Table:
+    def table(self, key: str, required: bool = False) -> Table:
         if required and key not in self.data:
             raise self.error(key, "missing table")
-        return _Table(self.raw(key, {}), self.path, self._dotted(key))
+        return Table(self.raw(key, {}), self.path, self.dotted(key))
 
     def number(self, key: str, default: float | None = None, *, lo: float = -math.inf,
                hi: float = math.inf, lo_open: bool = False) -> float:
@@ -453,7 +455,7 @@ class _Table:
                 raise self.error(key, f"unknown key (value {self.data[key]!r})")
 
 
-def _mount(t: _Table) -> MountSettings:
+def _mount(t: Table) -> MountSettings:
     zero = (0.0, 0.0, 0.0)
     settings = MountSettings(
         position_m=t.vector3("position_m", zero),
@@ -465,7 +467,7 @@ def _mount(t: _Table) -> MountSettings:
     return settings
 
 
-def _model(t: _Table, key: str = "model") -> ServoModel:
+def _model(t: Table, key: str = "model") -> ServoModel:
     value = t.raw(key, "XL430-W250")
     try:
         return model_by_name(str(value))
@@ -473,7 +475,7 @@ def _model(t: _Table, key: str = "model") -> ServoModel:
         raise t.error(key, str(error)) from None
 
 
-def _joint(t: _Table, name: str) -> JointSettings:
+def _joint(t: Table, name: str) -> JointSettings:
     model = _model(t)
     min_deg = t.number("min_deg", lo=-3600.0, hi=3600.0)
     max_deg = t.number("max_deg", lo=-3600.0, hi=3600.0)
@@ -500,7 +502,7 @@ def _joint(t: _Table, name: str) -> JointSettings:
     return settings
 
 
-def _bus(t: _Table) -> BusSettings:
+def _bus(t: Table) -> BusSettings:
     d = BusSettings()
     return_delay_us = t.integer("return_delay_us", d.return_delay_us, lo=0, hi=508)
     if return_delay_us % 2:
@@ -519,7 +521,7 @@ def _bus(t: _Table) -> BusSettings:
     return settings
 
 
-def _motion(t: _Table) -> MotionSettings:
+def _motion(t: Table) -> MotionSettings:
     d = MotionSettings()
     settings = MotionSettings(
         profile=t.choice("profile", d.profile, PROFILES),
@@ -532,7 +534,7 @@ def _motion(t: _Table) -> MotionSettings:
     return settings
 
 
-def _controller(t: _Table) -> ControllerSettings:
+def _controller(t: Table) -> ControllerSettings:
     d = ControllerSettings()
     settings = ControllerSettings(
         rate_hz=t.number("rate_hz", d.rate_hz, lo=1.0, hi=2000.0),
@@ -544,7 +546,7 @@ def _controller(t: _Table) -> ControllerSettings:
     return settings
 
 
-def _sim_servo(t: _Table) -> SimServoSettings:
+def _sim_servo(t: Table) -> SimServoSettings:
     model = _model(t)
     servo_id = t.integer("id", lo=0, hi=252)
     firmware = t.integer("fw", 52, lo=0, hi=255)
@@ -565,7 +567,7 @@ def _sim_servo(t: _Table) -> SimServoSettings:
     return SimServoSettings(servo_id, model, firmware, position, registers, faults)
 
 
-def _faults(t: _Table) -> FaultSettings:
+def _faults(t: Table) -> FaultSettings:
     d = FaultSettings()
     silent = t.raw("silent_ids", [])
     if not (isinstance(silent, list) and all(isinstance(i, int) and not isinstance(i, bool)
@@ -593,13 +595,13 @@ def default_sim_servos(pan: JointSettings, tilt: JointSettings,
                  for j in (pan, tilt))
 
 
-def _sim(t: _Table, pan: JointSettings, tilt: JointSettings, bus: BusSettings) -> SimSettings:
+def _sim(t: Table, pan: JointSettings, tilt: JointSettings, bus: BusSettings) -> SimSettings:
     d = SimSettings()
     servo_entries = t.raw("servos")
     if servo_entries is None:
         servos = default_sim_servos(pan, tilt, bus)
     elif isinstance(servo_entries, list) and servo_entries:
-        servos = tuple(_sim_servo(_Table(entry, t.path, f"{t._dotted('servos')}[{i}]"))
+        servos = tuple(_sim_servo(Table(entry, t.path, f"{t.dotted('servos')}[{i}]"))
                        for i, entry in enumerate(servo_entries))
     else:
         raise t.error("servos", f"must be a non-empty array of tables, got {servo_entries!r}")

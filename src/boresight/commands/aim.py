@@ -31,9 +31,10 @@ from boresight.commands import (
     unit_options,
 )
 from boresight.config import PROFILES
-from boresight.controller import AimResult, Controller, polled
+from boresight.controller import Controller, SettleResult
 from boresight.errors import BoresightError, UsageError
 from boresight.kinematics import PanTilt
+from boresight.tracking import polled
 from boresight.unit import open_unit, pantilt_from_settings
 
 
@@ -88,7 +89,7 @@ def run_aim(args: argparse.Namespace) -> int:
         raise _usage(f"aim: --duration must be > 0 s, got {args.duration:g}")
     _check_speed(args)
 
-    def aim(controller: Controller) -> AimResult:
+    def aim(controller: Controller) -> SettleResult:
         options = {"profile": args.profile, "speed_rad_s": _speed_rad_s(args),
                    "duration_s": args.duration}
         if joint_aim:
@@ -96,7 +97,7 @@ def run_aim(args: argparse.Namespace) -> int:
             for axis, value in enumerate((args.pan, args.tilt)):
                 if value is not None:
                     goal_rad[axis] = math.radians(value)
-            return controller.aim(goal_rad, **options)
+            return controller.move_to(goal_rad, **options)
         target = _to_world(controller.pantilt, args.frame, np.array(point, dtype=float))
         return controller.aim_at(target, **options)
 
@@ -106,7 +107,7 @@ def run_aim(args: argparse.Namespace) -> int:
 def run_home(args: argparse.Namespace) -> int:
     """``boresight home``."""
     _check_speed(args)
-    return _with_controller(args, lambda controller: controller.aim(
+    return _with_controller(args, lambda controller: controller.move_to(
         np.zeros(2), profile=args.profile, speed_rad_s=_speed_rad_s(args)))
 
 
@@ -121,7 +122,7 @@ def run_track(args: argparse.Namespace) -> int:
             sock = stack.enter_context(bind_udp(args.udp))
             lines, source = udp_lines(sock), f"udp {args.udp}"
 
-        def track(controller: Controller) -> AimResult:
+        def track(controller: Controller) -> SettleResult:
             points = (_to_world(controller.pantilt, args.frame, point)
                       for point in targets_from_lines(lines, source=source))
             return controller.track(polled(points), profile=args.profile,
@@ -221,7 +222,7 @@ def _with_controller(args: argparse.Namespace, job) -> int:
     return 0 if result.settled else report_not_settled(args, settings)
 
 
-def result_text(result: AimResult) -> str:
+def result_text(result: SettleResult) -> str:
     """The human-readable report of an aim or track."""
     goal_deg = np.degrees(result.goal_rad)
     present_deg = np.degrees(result.present_rad)

@@ -9,10 +9,11 @@ import sys
 import tempfile
 import time
 
-from boresight import plot, script
+from boresight import plot
 from boresight.commands import emit, load_settings, report_not_settled, unit_options
 from boresight.errors import UsageError
-from boresight.unit import open_unit, pantilt_from_settings
+from boresight.script import planner, runner, schema
+from boresight.unit import motion_limits_from_settings, open_unit, pantilt_from_settings
 
 #: Show progress on a terminal only for runs planned longer than this, s.
 PROGRESS_AFTER_S = 2.0
@@ -78,16 +79,16 @@ class Progress:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Plan the script, then run it (or print the plan with ``--dry-run``); exit 1 if a
+    """Plan the script, then run it (or print the timeline with ``--dry-run``); exit 1 if a
     move did not settle."""
     if args.dry_run and (args.log or args.plot):
         raise UsageError("boresight run: --dry-run moves nothing, so it writes no --log or --plot")
     settings = load_settings(args)
-    steps = script.load(args.script)
+    steps = schema.load(args.script)
     pantilt = pantilt_from_settings(settings)
     if args.dry_run:
-        planned = script.plan(steps, settings, pantilt)
-        emit(args, planned.to_dict(), planned.describe())
+        timeline = _timeline(settings, steps, pantilt)
+        emit(args, timeline.to_dict(), timeline.describe())
         return 0
     if args.plot:
         plot.require_matplotlib()  # before anything moves
@@ -107,17 +108,23 @@ def run(args: argparse.Namespace) -> int:
     return 0 if result.settled else report_not_settled(args, settings, "a move did not settle")
 
 
-def _run_on_unit(args, settings, steps: script.Script, pantilt, log_path: str | None):
+def _timeline(settings, steps: schema.Script, pantilt, start_rad=(0.0, 0.0)):
+    """The script planned under the config's limits at its tick rate."""
+    return planner.plan_timeline(steps, motion_limits_from_settings(settings), pantilt,
+                                 settings.controller.rate_hz, start_rad)
+
+
+def _run_on_unit(args, settings, steps: schema.Script, pantilt, log_path: str | None):
     """Connect, plan from where the unit points, and run; the log closes on every exit."""
     with contextlib.ExitStack() as stack:
         controller = stack.enter_context(open_unit(settings, pantilt, args.port, log_path))
-        planned = script.plan(steps, settings, pantilt, start_rad=controller.commanded_rad)
+        timeline = _timeline(settings, steps, pantilt, controller.commanded_rad)
         progress = None
         if (not args.json and sys.stdout.isatty()
-                and planned.duration_s > PROGRESS_AFTER_S):
+                and timeline.duration_s > PROGRESS_AFTER_S):
             progress = Progress(sys.stdout)
             stack.callback(progress.clear)
-        return script.execute(planned, controller, progress)
+        return runner.execute(timeline, controller, progress)
 
 
 def plot_command(args: argparse.Namespace) -> int:

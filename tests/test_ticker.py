@@ -1,0 +1,130 @@
+"""The fixed-rate schedule and its statistics, on an injected clock."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from boresight.errors import ConfigError
+from boresight.ticker import Ticker
+
+
+def _run(ticker: Ticker, clock, work_s, ticks: int) -> list[float]:
+    """Run ``ticks`` ticks with ``work_s(index)`` of work each; return tick start times."""
+    starts = []
+    ticker.start()
+    for _ in range(ticks):
+        starts.append(clock.now)
+        clock.work(work_s(ticker.index))
+        ticker.wait()
+    return starts
+
+
+def test_deadlines_are_absolute_so_varying_work_never_drifts(fake_clock):
+    clock = fake_clock()
+    ticker = Ticker(100.0, clock=clock, sleep=clock.sleep, spin_s=0.0)
+    rng = np.random.default_rng(5)
+    work = rng.uniform(0.0, 0.009, size=2000)
+    starts = np.array(_run(ticker, clock, lambda k: work[k], 2000))
+    lateness = starts - (ticker.t0 + np.arange(2000) / 100.0)
+    assert np.abs(lateness).max() < 5e-6
+    assert ticker.overruns == 0 and ticker.skipped == 0
+    assert ticker.ticks == 2001
+
+
+def test_a_late_tick_skips_to_the_next_deadline_instead_of_bursting(fake_clock):
+    clock = fake_clock()
+    ticker = Ticker(100.0, clock=clock, sleep=clock.sleep, spin_s=0.0)
+    # tick 3 works 25 ms: deadlines 4 and 5 pass while it runs.
+    starts = np.array(_run(ticker, clock, lambda k: 0.025 if k == 3 else 0.002, 6))
+    indices = np.rint((starts - ticker.t0) * 100.0).astype(int)
+    assert list(indices) == [0, 1, 2, 3, 6, 7]
+    assert np.diff(starts).min() > 0.0099
+    assert ticker.overruns == 1 and ticker.skipped == 2
+
+
+def test_precise_sleep_spins_through_the_sleep_overshoot(fake_clock):
+    # time.sleep wakes 0.3 ms late; sleeping until 0.5 ms before the deadline and
+    # spinning the rest starts every tick on time.
+    clock = fake_clock(overshoot_s=0.0003)
+    ticker = Ticker(500.0, clock=clock, sleep=clock.sleep, spin_s=0.0005)
+    _run(ticker, clock, lambda k: 0.0005, 200)
+    assert np.allclose(clock.sleeps, 0.002 - 0.0005 - 0.0005, atol=1e-6)
+    jitter = np.frombuffer(ticker.jitter_s, dtype=float)
+    assert jitter.max() < 2e-6
+    # Without the spin the overshoot is the jitter.
+    clock = fake_clock(overshoot_s=0.0003)
+    ticker = Ticker(500.0, clock=clock, sleep=clock.sleep, spin_s=0.0)
+    _run(ticker, clock, lambda k: 0.0005, 200)
+    jitter = np.frombuffer(ticker.jitter_s, dtype=float)
+    assert np.allclose(jitter, 0.0003, atol=2e-6)
+
+
+def test_since_a_mark_counts_only_later_ticks(fake_clock):
+    clock = fake_clock()
+    ticker = Ticker(50.0, clock=clock, sleep=clock.sleep, spin_s=0.0)
+    _run(ticker, clock, lambda k: 0.05 if k == 1 else 0.0, 5)
+    mark = ticker.mark()
+    _run(ticker, clock, lambda k: 0.0, 3)
+    ticks, overruns, skipped, jitter, _ = ticker.since(mark)
+    assert (ticks, overruns, skipped, jitter.size) == (4, 0, 0, 3)
+    assert ticker.overruns == 1
+
+
+def test_stats_since_a_mark_are_the_jitter_percentiles_and_cpu_per_tick(fake_clock):
+    clock = fake_clock(overshoot_s=0.0002)
+    ticker = Ticker(100.0, clock=clock, sleep=clock.sleep, spin_s=0.0,
+                    cpu_clock=lambda: clock.now)
+    _run(ticker, clock, lambda k: 0.05 if k == 1 else 0.0, 3)  # an overrun before the mark
+    mark = ticker.mark()
+    _run(ticker, clock, lambda k: 0.001 * (k % 4), 40)
+    _, _, _, jitter_s, cpu_s = ticker.since(mark)
+    stats = ticker.stats_since(mark, reads=7, writes=5, retries=1)
+    assert (stats.rate_hz, stats.ticks, stats.overruns, stats.skipped_ticks) == (100.0, 41, 0, 0)
+    assert (stats.reads, stats.writes, stats.retries) == (7, 5, 1)
+    p50, p99 = np.percentile(jitter_s, [50.0, 99.0])
+    assert (stats.jitter_p50_s, stats.jitter_p99_s) == (p50, p99)
+    assert stats.jitter_max_s == jitter_s.max() == pytest.approx(0.0002, abs=1e-6)
+    assert stats.cpu_per_tick_s == pytest.approx(cpu_s / 41)
+    # No tick since the mark: zeros, not NaN.
+    empty = ticker.stats_since(ticker.mark(), reads=0, writes=0, retries=0)
+    assert (empty.ticks, empty.jitter_p99_s, empty.cpu_per_tick_s) == (0, 0.0, 0.0)
+
+
+def _span(ticker: Ticker, clock, ticks: int, work_s: float = 0.001) -> list[float]:
+    """One span of ``ticks`` ticks as the controller runs it (start, wait, stop)."""
+    starts = []
+    ticker.start()
+    for k in range(ticks):
+        starts.append(clock.now)
+        clock.work(work_s)
+        if k < ticks - 1:
+            ticker.wait()
+    ticker.stop()
+    return starts
+
+
+def test_a_span_after_stop_keeps_the_schedule_and_counts_its_last_tick(fake_clock):
+    clock = fake_clock()
+    ticker = Ticker(100.0, clock=clock, sleep=clock.sleep, spin_s=0.0,
+                    cpu_clock=lambda: clock.now)
+    first = _span(ticker, clock, 3)
+    clock.work(0.004)  # between spans: less than a tick
+    second = _span(ticker, clock, 2)
+    starts = np.array(first + second)
+    np.testing.assert_allclose(starts - first[0], np.arange(5) / 100.0, atol=1e-5)
+    assert ticker.ticks == 5 and ticker.overruns == 0
+    # Every tick's work is counted, the last of each span too.
+    assert ticker.cpu_s == pytest.approx(5 * 0.001, abs=1e-5)
+    # Work between spans longer than a tick: the next span starts at once (no burst
+    # of catch-up ticks, no overrun counted).
+    clock.work(0.05)
+    before = clock.now
+    third = _span(ticker, clock, 1)
+    assert third[0] == pytest.approx(before, abs=1e-6) and ticker.overruns == 0
+
+
+@pytest.mark.parametrize("rate_hz", [0.0, -1.0, float("nan"), float("inf")])
+def test_bad_rate_is_refused(rate_hz):
+    with pytest.raises(ConfigError, match="tick rate"):
+        Ticker(rate_hz)
