@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,13 @@ from boresight.telemetry import read_tick_log
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
+# Each example runs in real time once in the suite: those a ```sh block of the
+# README runs (test_readme runs those commands) there, the others here.
+README_RUNS = {name for block in re.findall(r"```sh\n(.*?)```", (ROOT / "README.md").read_text(),
+                                            flags=re.S)
+               for name in re.findall(r"^boresight run config/trajectories/(\w+)\.toml"
+                                      r"(?!.*--dry-run)", block, flags=re.M)}
+RUN_HERE = [p for p in EXAMPLES if p.stem not in README_RUNS]
 
 try:
     import matplotlib  # noqa: F401
@@ -40,8 +48,11 @@ class Terminal(io.StringIO):
         return True
 
 
-def test_the_examples_are_there():
-    assert {p.stem for p in EXAMPLES} >= {"survey", "circle", "figure_eight"}
+def test_the_examples_are_there_and_the_readme_runs_some_of_them():
+    stems = {p.stem for p in EXAMPLES}
+    assert stems >= {"survey", "circle", "figure_eight"}
+    # Real examples, and not all of them: the run checks below need one here.
+    assert README_RUNS and stems > README_RUNS
 
 
 @pytest.mark.parametrize("example", EXAMPLES, ids=[p.stem for p in EXAMPLES])
@@ -55,9 +66,9 @@ def test_every_example_dry_runs(example, capsys):
     assert data["start_pan_deg"] == 0.0 and data["start_tilt_deg"] == 0.0
 
 
-@pytest.mark.parametrize("example", EXAMPLES, ids=[p.stem for p in EXAMPLES])
-def test_every_example_runs_on_the_virtual_bus_and_writes_its_log(example, instant_config,
-                                                                 tmp_path, capsys):
+@pytest.mark.parametrize("example", RUN_HERE, ids=[p.stem for p in RUN_HERE])
+def test_an_example_runs_on_the_virtual_bus_and_writes_its_log(example, instant_config,
+                                                              tmp_path, capsys):
     log = tmp_path / "ticks.csv"
     argv = ["run", str(example), "--config", instant_config, "--log", str(log), "--json"]
     if HAVE_MATPLOTLIB:
@@ -102,6 +113,11 @@ def test_progress_shows_on_a_terminal_for_runs_over_two_seconds(instant_config, 
     assert "\rstep 2/2" in shown and "s planned" in shown
     assert f"\r{script_path}: 2 steps in" in shown.replace(" " * 10, "")  # the line is cleared
 
+
+def test_no_progress_with_json_on_a_terminal(instant_config, tmp_path, monkeypatch):
+    monkeypatch.setattr(run_command, "PROGRESS_AFTER_S", 0.0)  # so any run would show it
+    script_path = tmp_path / "s.toml"
+    script_path.write_text("[[steps]]\npan_tilt_deg = [5, 0]\n[[steps]]\ndwell_s = 0.3\n")
     terminal = Terminal()
     monkeypatch.setattr("sys.stdout", terminal)
     assert cli.main(["run", str(script_path), "--config", instant_config, "--json"]) == 0
