@@ -15,6 +15,7 @@ import pytest
 
 from boresight import cli, config, geometry
 from boresight.commands.aim import parse_target
+from boresight.errors import ConfigError
 from boresight.telemetry import read_tick_log
 from boresight.unit import pantilt_from_settings
 
@@ -172,7 +173,7 @@ def test_target_lines(text, point):
 @pytest.mark.parametrize("text", ["1 2", "1 2 3 4", "a b c", "[1, 2]", '{"x": 1}',
                                   "1 2 inf", "[1, 2, null]", "{"])
 def test_bad_target_lines(text):
-    with pytest.raises(ValueError, match="want 3 finite numbers"):
+    with pytest.raises(ConfigError, match="want 3 finite numbers"):
         parse_target(text)
 
 

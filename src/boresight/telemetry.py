@@ -154,9 +154,10 @@ def read_tick_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
                              f"{rows[0] if rows else 'missing'!r})")
     body = []
     for line, row in enumerate(rows[1:], start=2):
+        if len(row) != len(COLUMNS):
+            raise BoresightError(f"{name}: line {line}: bad tick-log row: {len(row)} cells, "
+                                 f"want {len(COLUMNS)}")
         try:
-            if len(row) != len(COLUMNS):
-                raise ValueError(f"{len(row)} cells, want {len(COLUMNS)}")
             body.append([float(cell) if cell else np.nan for cell in row])
         except ValueError as error:
             raise BoresightError(f"{name}: line {line}: bad tick-log row: {error}") from None

@@ -32,7 +32,7 @@ from boresight.commands import (
 )
 from boresight.config import PROFILES
 from boresight.controller import Controller, SettleResult
-from boresight.errors import BoresightError, UsageError
+from boresight.errors import BoresightError, ConfigError, UsageError
 from boresight.kinematics import PanTilt
 from boresight.tracking import polled
 from boresight.unit import open_unit, pantilt_from_settings
@@ -144,10 +144,10 @@ def bind_udp(spec: str) -> socket.socket:
     host, _, port_text = spec.rpartition(":")
     try:
         port = int(port_text)
-        if not 0 <= port <= 65535:
-            raise ValueError
     except ValueError:
-        raise _usage(f"track: --udp wants [HOST:]PORT with PORT 0..65535, got {spec!r}") from None
+        port = -1
+    if not 0 <= port <= 65535:
+        raise _usage(f"track: --udp wants [HOST:]PORT with PORT 0..65535, got {spec!r}")
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind((host or "127.0.0.1", port))
@@ -185,7 +185,7 @@ def targets_from_lines(lines: Iterable[str], source: str = "input") -> Iterator[
             continue
         try:
             yield parse_target(text)
-        except ValueError as error:
+        except ConfigError as error:
             print(f"boresight track: {source} line {number}: ignored: {error}",
                   file=sys.stderr, flush=True)
 
@@ -195,7 +195,7 @@ def parse_target(text: str) -> np.ndarray:
 
     Raises
     ------
-    ValueError
+    ConfigError
         Not three finite numbers (the message quotes the text).
     """
     try:
@@ -208,7 +208,7 @@ def parse_target(text: str) -> np.ndarray:
     except (ValueError, TypeError, KeyError):
         point = np.empty(0)
     if point.shape != (3,) or not np.isfinite(point).all():
-        raise ValueError(f"want 3 finite numbers x y z (m), got {text!r}")
+        raise ConfigError(f"want 3 finite numbers x y z (m), got {text!r}")
     return point
 
 
