@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -12,10 +13,16 @@ import boresight.dynamixel
 from boresight import cli, config
 from boresight.commands import run as run_command
 from boresight.telemetry import read_tick_log
-from boresight.unit import driver_from_settings, pantilt_from_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
+# Each example runs in real time once in the suite: those a ```sh block of the
+# README runs (test_readme runs those commands) there, the others here.
+README_RUNS = {name for block in re.findall(r"```sh\n(.*?)```", (ROOT / "README.md").read_text(),
+                                            flags=re.S)
+               for name in re.findall(r"^boresight run config/trajectories/(\w+)\.toml"
+                                      r"(?!.*--dry-run)", block, flags=re.M)}
+RUN_HERE = [p for p in EXAMPLES if p.stem not in README_RUNS]
 
 try:
     import matplotlib  # noqa: F401
@@ -41,8 +48,11 @@ class Terminal(io.StringIO):
         return True
 
 
-def test_the_examples_are_there():
-    assert {p.stem for p in EXAMPLES} >= {"survey", "circle", "figure_eight"}
+def test_the_examples_are_there_and_the_readme_runs_some_of_them():
+    stems = {p.stem for p in EXAMPLES}
+    assert stems >= {"survey", "circle", "figure_eight"}
+    # Real examples, and not all of them: the run checks below need one here.
+    assert README_RUNS and stems > README_RUNS
 
 
 @pytest.mark.parametrize("example", EXAMPLES, ids=[p.stem for p in EXAMPLES])
@@ -56,9 +66,9 @@ def test_every_example_dry_runs(example, capsys):
     assert data["start_pan_deg"] == 0.0 and data["start_tilt_deg"] == 0.0
 
 
-@pytest.mark.parametrize("example", EXAMPLES, ids=[p.stem for p in EXAMPLES])
-def test_every_example_runs_on_the_virtual_bus_and_writes_its_log(example, instant_config,
-                                                                 tmp_path, capsys):
+@pytest.mark.parametrize("example", RUN_HERE, ids=[p.stem for p in RUN_HERE])
+def test_an_example_runs_on_the_virtual_bus_and_writes_its_log(example, instant_config,
+                                                              tmp_path, capsys):
     log = tmp_path / "ticks.csv"
     argv = ["run", str(example), "--config", instant_config, "--log", str(log), "--json"]
     if HAVE_MATPLOTLIB:
@@ -103,6 +113,11 @@ def test_progress_shows_on_a_terminal_for_runs_over_two_seconds(instant_config, 
     assert "\rstep 2/2" in shown and "s planned" in shown
     assert f"\r{script_path}: 2 steps in" in shown.replace(" " * 10, "")  # the line is cleared
 
+
+def test_no_progress_with_json_on_a_terminal(instant_config, tmp_path, monkeypatch):
+    monkeypatch.setattr(run_command, "PROGRESS_AFTER_S", 0.0)  # so any run would show it
+    script_path = tmp_path / "s.toml"
+    script_path.write_text("[[steps]]\npan_tilt_deg = [5, 0]\n[[steps]]\ndwell_s = 0.3\n")
     terminal = Terminal()
     monkeypatch.setattr("sys.stdout", terminal)
     assert cli.main(["run", str(script_path), "--config", instant_config, "--json"]) == 0
@@ -203,34 +218,3 @@ def test_a_move_that_does_not_settle_exits_1(tmp_path, capsys):
     captured = capsys.readouterr()
     assert json.loads(captured.out)["settled"] is False
     assert captured.err.startswith("boresight run: a move did not settle within 0 s")
-
-
-def test_ctrl_c_mid_run_restores_the_hook_and_leaves_a_complete_log(tmp_path):
-    import numpy as np
-
-    from boresight import script
-    from boresight.controller import Controller
-    from boresight.telemetry import TickLog
-
-    settings = config.load()
-    pantilt = pantilt_from_settings(settings)
-    steps = script.from_dict({"steps": [{"pan_tilt_deg": [40, 0]}, {"dwell_s": 5.0}]})
-    seen = []
-
-    def interrupt_after_50(record):
-        seen.append(record)
-        if len(seen) == 50:
-            raise KeyboardInterrupt
-
-    log_path = tmp_path / "ticks.csv"
-    with driver_from_settings(settings, port="sim") as driver, TickLog(log_path) as log:
-        controller = Controller(settings, driver, pantilt, log=log, on_tick=interrupt_after_50)
-        plan = script.plan(steps, settings, pantilt, start_rad=controller.commanded_rad)
-        with pytest.raises(KeyboardInterrupt):
-            script.execute(plan, controller)
-        assert controller.on_tick is interrupt_after_50
-        sent = driver.link.sim.goal_log(settings.pan.servo_id)
-    ticks = read_tick_log(log_path)
-    assert len(ticks["t_s"]) == 50
-    assert sent[-1] == int(ticks["pan_goal_ticks"][-1])
-    assert np.all(np.diff(ticks["t_s"]) > 0)

@@ -39,12 +39,12 @@ import numpy as np
 
 from boresight import config
 from boresight.codes import Instruction
-from boresight.controller import Controller, Ticker
 from boresight.dynamixel import Driver
 from boresight.sim import protocol
 from boresight.sim.engine import Engine
 from boresight.telemetry import TickLog, TickRecord
-from boresight.unit import driver_from_settings, pantilt_from_settings
+from boresight.ticker import Ticker
+from boresight.unit import controller_from_settings, driver_from_settings, pantilt_from_settings
 
 FREE_RUN_HZ = 100_000.0  # far above any reachable rate: every tick runs back to back
 SUSTAINED_OVERRUN_FRACTION = 0.01
@@ -92,11 +92,11 @@ def run_rate(timing: str, rate_hz: float, seconds: float):
     """
     settings = packaged_settings(timing, rate_hz)
     pantilt = pantilt_from_settings(settings)
-    with driver_from_settings(settings, port="sim") as driver:
-        Controller(settings, driver, pantilt).aim(np.radians([-60.0, -30.0]))
+    with driver_from_settings(settings, "sim") as driver:
+        controller_from_settings(settings, driver, pantilt).move_to(np.radians([-60.0, -30.0]))
         timed = TimedDriver(driver)
-        controller = Controller(settings, timed, pantilt)
-        move = controller.plan(np.radians([60.0, 30.0]), duration_s=seconds)
+        controller = controller_from_settings(settings, timed, pantilt)
+        move = controller.plan_move(np.radians([60.0, 30.0]), duration_s=seconds)
         driver.link.sim.clear_logs()
         began = time.perf_counter()
         controller.follow(move)
@@ -136,7 +136,7 @@ def driver_cycles_per_s(seconds: float) -> float:
     """Back-to-back driver cycles (write_goals + read_present of a sweep), no
     controller: the baseline the free-running loop is compared with."""
     settings = packaged_settings("realistic")
-    with driver_from_settings(settings, port="sim") as driver:
+    with driver_from_settings(settings, "sim") as driver:
         count = max(1, int(seconds * 1000))
         sweep_rad = np.linspace(np.radians([-60.0, -30.0]), np.radians([60.0, 30.0]), count)
         driver.write_goals(sweep_rad[0])

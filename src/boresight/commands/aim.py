@@ -31,9 +31,10 @@ from boresight.commands import (
     unit_options,
 )
 from boresight.config import PROFILES
-from boresight.controller import AimResult, Controller, polled
-from boresight.errors import BoresightError, UsageError
+from boresight.controller import Controller, SettleResult
+from boresight.errors import BoresightError, ConfigError, UsageError
 from boresight.kinematics import PanTilt
+from boresight.tracking import polled
 from boresight.unit import open_unit, pantilt_from_settings
 
 
@@ -88,7 +89,7 @@ def run_aim(args: argparse.Namespace) -> int:
         raise _usage(f"aim: --duration must be > 0 s, got {args.duration:g}")
     _check_speed(args)
 
-    def aim(controller: Controller) -> AimResult:
+    def aim(controller: Controller) -> SettleResult:
         options = {"profile": args.profile, "speed_rad_s": _speed_rad_s(args),
                    "duration_s": args.duration}
         if joint_aim:
@@ -96,7 +97,7 @@ def run_aim(args: argparse.Namespace) -> int:
             for axis, value in enumerate((args.pan, args.tilt)):
                 if value is not None:
                     goal_rad[axis] = math.radians(value)
-            return controller.aim(goal_rad, **options)
+            return controller.move_to(goal_rad, **options)
         target = _to_world(controller.pantilt, args.frame, np.array(point, dtype=float))
         return controller.aim_at(target, **options)
 
@@ -106,7 +107,7 @@ def run_aim(args: argparse.Namespace) -> int:
 def run_home(args: argparse.Namespace) -> int:
     """``boresight home``."""
     _check_speed(args)
-    return _with_controller(args, lambda controller: controller.aim(
+    return _with_controller(args, lambda controller: controller.move_to(
         np.zeros(2), profile=args.profile, speed_rad_s=_speed_rad_s(args)))
 
 
@@ -121,7 +122,7 @@ def run_track(args: argparse.Namespace) -> int:
             sock = stack.enter_context(bind_udp(args.udp))
             lines, source = udp_lines(sock), f"udp {args.udp}"
 
-        def track(controller: Controller) -> AimResult:
+        def track(controller: Controller) -> SettleResult:
             points = (_to_world(controller.pantilt, args.frame, point)
                       for point in targets_from_lines(lines, source=source))
             return controller.track(polled(points), profile=args.profile,
@@ -143,10 +144,10 @@ def bind_udp(spec: str) -> socket.socket:
     host, _, port_text = spec.rpartition(":")
     try:
         port = int(port_text)
-        if not 0 <= port <= 65535:
-            raise ValueError
     except ValueError:
-        raise _usage(f"track: --udp wants [HOST:]PORT with PORT 0..65535, got {spec!r}") from None
+        port = -1
+    if not 0 <= port <= 65535:
+        raise _usage(f"track: --udp wants [HOST:]PORT with PORT 0..65535, got {spec!r}")
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind((host or "127.0.0.1", port))
@@ -184,7 +185,7 @@ def targets_from_lines(lines: Iterable[str], source: str = "input") -> Iterator[
             continue
         try:
             yield parse_target(text)
-        except ValueError as error:
+        except ConfigError as error:
             print(f"boresight track: {source} line {number}: ignored: {error}",
                   file=sys.stderr, flush=True)
 
@@ -194,7 +195,7 @@ def parse_target(text: str) -> np.ndarray:
 
     Raises
     ------
-    ValueError
+    ConfigError
         Not three finite numbers (the message quotes the text).
     """
     try:
@@ -207,7 +208,7 @@ def parse_target(text: str) -> np.ndarray:
     except (ValueError, TypeError, KeyError):
         point = np.empty(0)
     if point.shape != (3,) or not np.isfinite(point).all():
-        raise ValueError(f"want 3 finite numbers x y z (m), got {text!r}")
+        raise ConfigError(f"want 3 finite numbers x y z (m), got {text!r}")
     return point
 
 
@@ -221,7 +222,7 @@ def _with_controller(args: argparse.Namespace, job) -> int:
     return 0 if result.settled else report_not_settled(args, settings)
 
 
-def result_text(result: AimResult) -> str:
+def result_text(result: SettleResult) -> str:
     """The human-readable report of an aim or track."""
     goal_deg = np.degrees(result.goal_rad)
     present_deg = np.degrees(result.present_rad)
