@@ -14,18 +14,29 @@ from hypothesis import strategies as st
 
 from boresight import cli
 
-# Runs one verb in a fresh process while a thread sends it signals at given delays:
-# the signals land wherever the verb is then (importing verbs, parsing, connecting,
-# moving, or unwinding after the first signal).
+# Runs one verb in a fresh process while a thread sends it signals: the first at a
+# delay from the start (landing wherever the verb is then: importing verbs, parsing,
+# connecting, moving), each later one at a delay after the one before was handled
+# (landing in the unwinding the first one started). Signals pending at once would be
+# handled in signal-number order, not in the order sent.
 _RUNNER = textwrap.dedent("""
     import os, signal, sys, threading, time
     from boresight import cli
     plan = [(float(d), int(s)) for d, s in (x.split(":") for x in sys.argv[1].split(","))]
+    handled = threading.Event()
+    first_signal = cli._FirstSignal.__call__
+    def seen(self, signum, frame):
+        try:
+            first_signal(self, signum, frame)
+        finally:
+            handled.set()
+    cli._FirstSignal.__call__ = seen
     def send():
-        start = time.monotonic()
         for delay_s, signum in plan:
-            time.sleep(max(0.0, start + delay_s - time.monotonic()))
+            time.sleep(delay_s)
+            handled.clear()
             os.kill(os.getpid(), signum)
+            handled.wait(10.0)
     threading.Thread(target=send, daemon=True).start()
     sys.exit(cli.main(sys.argv[2:]))
 """)
@@ -53,9 +64,9 @@ def _check_log(path):
     [(0.0, INT)],                  # while the verbs import
     [(0.0, TERM)],
     [(0.3, INT)],                  # connecting or moving
-    [(0.8, TERM), (0.8, INT)],     # SIGINT right after SIGTERM: still 143
-    [(0.8, INT), (0.805, INT)],    # a second Ctrl-C during the unwind
-    [(0.8, TERM), (0.82, TERM), (0.84, INT)],
+    [(0.8, TERM), (0.0, INT)],     # SIGINT right after SIGTERM: still 143
+    [(0.8, INT), (0.002, INT)],    # a second Ctrl-C during the unwind
+    [(0.8, TERM), (0.001, TERM), (0.001, INT)],
 ], ids=["int-at-import", "term-at-import", "int-early", "term-then-int", "int-int",
         "term-term-int"])
 def test_a_signal_at_any_moment_ends_with_its_exit_code_and_one_line(tmp_path, plan):
