@@ -78,8 +78,18 @@ def _ephemeris():
     return load_file(str(path))
 
 
-def _skyfield_time(utc_s):
-    """A skyfield Time (array) for POSIX UTC seconds (leap seconds as POSIX: none)."""
+def skyfield_time(utc_s):
+    """A skyfield Time for POSIX UTC seconds (leap seconds as POSIX: none), for adapters.
+
+    Parameters
+    ----------
+    utc_s : float or array_like, shape () or (n,)
+        Times, POSIX UTC seconds.
+
+    Returns
+    -------
+    skyfield.timelib.Time
+    """
     utc = geometry.as_finite_array(utc_s, "utc_s")
     days = np.floor(utc / DAY_S)
     return _timescale().utc(1970, 1, 1 + days, 0, 0, utc - days * DAY_S)
@@ -276,7 +286,7 @@ class SkyTarget:
 
         ``asked`` are the times to name in an error.
         """
-        times = _skyfield_time(utc.ravel())  # skyfield takes 0-d or 1-d times
+        times = skyfield_time(utc.ravel())  # skyfield takes 0-d or 1-d times
         xyz = None
         # SGP4's NaN for a lost satellite, or a time beyond the ephemeris: named below.
         with np.errstate(invalid="ignore"), contextlib.suppress(EphemerisRangeError):
@@ -367,8 +377,8 @@ class SkyTarget:
         range_m : numpy.ndarray, shape (...)
             Distance (light-time corrected), m.
         """
-        position, _ = self.position_in_enu(utc_s)
-        east, north, up = np.moveaxis(position, -1, 0)
+        utc = geometry.as_finite_array(utc_s, "utc_s")
+        east, north, up = np.moveaxis(self._apparent_enu(utc, utc), -1, 0)
         horizontal = np.hypot(east, north)
         el = np.arctan2(up, horizontal)
         if self.refraction:
