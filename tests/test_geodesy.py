@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -161,13 +158,3 @@ def test_bad_target_is_named():
     with pytest.raises(GeometryError, match="target altitude_m must be finite, got inf"):
         geodesy.ecef_from_geodetic(0.0, 0.0, float("inf"))
 
-
-def test_without_the_extra_import_says_how_to_install():
-    code = ("import sys; sys.modules['pymap3d'] = None\n"
-            "from boresight.errors import BoresightError\n"
-            "try:\n    import boresight.geodesy\n"
-            "except BoresightError as error:\n    print(type(error).__name__, error)\n")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                            timeout=60, check=True)
-    assert result.stdout == ("BoresightError geodetic targets need pymap3d: "
-                             'pip install "boresight[geo]"\n')

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import datetime
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -256,13 +254,3 @@ def test_utc_seconds_from_datetimes():
     assert sky.utc_s_from_datetime(aware) == datetime.datetime(
         2014, 1, 23, 6, 26, 58, 250000, tzinfo=datetime.timezone.utc).timestamp()
 
-
-def test_without_the_extra_import_says_how_to_install():
-    code = ("import sys; sys.modules['skyfield'] = None\n"
-            "from boresight.errors import BoresightError\n"
-            "try:\n    import boresight.sky\n"
-            "except BoresightError as error:\n    print(type(error).__name__, error)\n")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                            timeout=60, check=True)
-    assert result.stdout == ("BoresightError sky targets need skyfield, sgp4 and skyfield-data: "
-                             'pip install "boresight[sky]"\n')

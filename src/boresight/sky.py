@@ -36,6 +36,7 @@ from boresight import geometry
 from boresight.errors import BoresightError, ConfigError, GeometryError
 
 try:
+    import skyfield_data
     from skyfield import earthlib
     from skyfield.api import load, load_file, wgs84
     from skyfield.errors import EphemerisRangeError
@@ -71,7 +72,7 @@ def _timescale():
 
 @functools.cache
 def _ephemeris():
-    path = resources.files("skyfield_data") / "data" / EPHEMERIS
+    path = resources.files(skyfield_data) / "data" / EPHEMERIS
     if not path.is_file():
         raise BoresightError(f"the skyfield-data package has no {EPHEMERIS}: "
                              'pip install --force-reinstall "boresight[sky]"')

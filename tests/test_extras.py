@@ -1,0 +1,29 @@
+"""The optional extras: without one, importing its feature says in one line how to install it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+GEO = 'BoresightError geodetic targets need pymap3d: pip install "boresight[geo]"'
+SKY = ('BoresightError sky targets need skyfield, sgp4 and skyfield-data: '
+       'pip install "boresight[sky]"')
+
+
+@pytest.mark.parametrize(("blocked", "feature", "says"), [
+    ("pymap3d", "boresight.geodesy", GEO),
+    ("skyfield", "boresight.sky", SKY),
+    ("skyfield_data", "boresight.sky", SKY),
+    ("skyfield", "boresight.passes", SKY),
+])
+def test_a_missing_extra_says_how_to_install_it(blocked, feature, says):
+    # None in sys.modules makes "import blocked" raise ImportError, as if not installed.
+    code = (f"import importlib, sys; sys.modules[{blocked!r}] = None\n"
+            "from boresight.errors import BoresightError\n"
+            f"try:\n    importlib.import_module({feature!r})\n"
+            "except BoresightError as error:\n    print(type(error).__name__, error)\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=60, check=True)
+    assert result.stdout == says + "\n"
