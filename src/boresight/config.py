@@ -256,6 +256,43 @@ class SimSettings:
 
 
 @dataclass(frozen=True)
+class SiteSettings:
+    """Where the unit stands on the Earth, and which way its world frame faces.
+
+    The world frame is the local level frame at the site turned by the heading
+    (heading 0: world +x north, +y west, +z up).
+
+    Attributes
+    ----------
+    heading_rad : float
+        Azimuth of world +x, clockwise from north, rad.
+    latitude_rad, longitude_rad : float or None
+        WGS84 geodetic latitude and longitude, rad (both or neither).
+    altitude_m : float
+        Height above the WGS84 ellipsoid, m.
+    """
+
+    heading_rad: float = 0.0
+    latitude_rad: float | None = None
+    longitude_rad: float | None = None
+    altitude_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class RotatorSettings:
+    """The unit as a Hamlib rotator (``boresight rotctld``).
+
+    Attributes
+    ----------
+    park_azel_rad : tuple of 2 float, or None
+        Where ``K`` (park) points, (azimuth, elevation) rad; None parks at home
+        (pan = tilt = 0).
+    """
+
+    park_azel_rad: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
 class Settings:
     """Everything one config file says.
 
@@ -263,7 +300,7 @@ class Settings:
     ----------
     path : str
         The file the settings came from (for messages).
-    mount, bus, motion, controller, sim : the sections
+    mount, bus, motion, controller, sim, site, rotator : the sections
     pan, tilt : JointSettings
     """
 
@@ -275,6 +312,8 @@ class Settings:
     motion: MotionSettings
     controller: ControllerSettings
     sim: SimSettings
+    site: SiteSettings = field(default_factory=SiteSettings)
+    rotator: RotatorSettings = field(default_factory=RotatorSettings)
 
     @property
     def joints(self) -> tuple[JointSettings, JointSettings]:
@@ -327,8 +366,10 @@ def from_dict(data: dict[str, Any], path: str = "<settings>") -> Settings:
     motion = _motion(root.table("motion"))
     controller = _controller(root.table("controller"))
     sim = _sim(root.table("sim"), pan, tilt, bus)
+    site = _site(root.table("site"))
+    rotator = _rotator(root.table("rotator"))
     root.done()
-    return Settings(path, mount, pan, tilt, bus, motion, controller, sim)
+    return Settings(path, mount, pan, tilt, bus, motion, controller, sim, site, rotator)
 
 
 def parse_servo_spec(spec: str) -> SimServoSettings:
@@ -614,3 +655,37 @@ def _sim(t: _Table, pan: JointSettings, tilt: JointSettings, bus: BusSettings) -
     )
     t.done()
     return settings
+
+
+def _site(t) -> SiteSettings:
+    """``[site]``: ``heading_deg``, and ``latitude_deg`` with ``longitude_deg`` (both or
+    neither), ``altitude_m``."""
+    heading_deg = t.number("heading_deg", 0.0, lo=-360.0, hi=360.0)
+    geodetic = [t.has(key) for key in ("latitude_deg", "longitude_deg")]
+    if any(geodetic) and not all(geodetic):
+        missing = "longitude_deg" if geodetic[0] else "latitude_deg"
+        raise t.error(missing, "missing value (latitude_deg and longitude_deg go together)")
+    settings = SiteSettings(
+        heading_rad=math.radians(heading_deg),
+        latitude_rad=math.radians(t.number("latitude_deg", lo=-90.0, hi=90.0))
+        if all(geodetic) else None,
+        longitude_rad=math.radians(t.number("longitude_deg", lo=-180.0, hi=180.0))
+        if all(geodetic) else None,
+        altitude_m=t.number("altitude_m", 0.0, lo=-11_000.0, hi=100_000.0),
+    )
+    t.done()
+    return settings
+
+
+def _rotator(t) -> RotatorSettings:
+    """``[rotator]``: ``park_az_deg`` with ``park_el_deg`` (both or neither: home)."""
+    given = [t.has(key) for key in ("park_az_deg", "park_el_deg")]
+    if any(given) and not all(given):
+        missing = "park_el_deg" if given[0] else "park_az_deg"
+        raise t.error(missing, "missing value (park_az_deg and park_el_deg go together)")
+    park = None
+    if all(given):
+        park = (math.radians(t.number("park_az_deg", lo=-720.0, hi=720.0)),
+                math.radians(t.number("park_el_deg", lo=-90.0, hi=180.0)))
+    t.done()
+    return RotatorSettings(park)
