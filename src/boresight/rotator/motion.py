@@ -24,6 +24,8 @@ from boresight.rotator.follower import JointLimits, brake, follow
 from boresight.rotator.protocol import MoveDirection
 from boresight.rotator.setpoints import Reference, SetpointRate, rest_at
 
+#: The longest step :meth:`RotatorMotion.step` takes after late ticks, in ticks.
+MAX_STEP_TICKS = 5
 #: Per direction: the joint that moves and its sign on an upright mount.
 _MOVES = {MoveDirection.LEFT: (0, 1.0), MoveDirection.RIGHT: (0, -1.0),
           MoveDirection.UP: (1, 1.0), MoveDirection.DOWN: (1, -1.0)}
@@ -47,7 +49,8 @@ class RotatorMotion:
     limits : JointLimits
         The joints' position, speed and acceleration limits.
     rate_hz : float
-        The tick rate :meth:`step` is called at, Hz.
+        The tick rate :meth:`step` is called at, Hz (a step after late ticks covers
+        the time since the last, up to :data:`MAX_STEP_TICKS` ticks).
     heading_rad : float
         Azimuth of world +x, rad.
     park_rad : array_like, shape (2,)
@@ -68,6 +71,7 @@ class RotatorMotion:
         self.setpoints = SetpointRate() if setpoints is None else setpoints
         self.q = np.clip(np.asarray(start_rad, dtype=float), limits.lower_rad, limits.upper_rad)
         self.v = np.zeros(2)
+        self._last_step_s: float | None = None
         self.mode = Mode.TRACK
         self.reference: Reference = rest_at(-np.inf, self.q)
         self._move_target = self.q
@@ -110,21 +114,25 @@ class RotatorMotion:
 
     def step(self, t_s: float) -> np.ndarray:
         """Advance one tick: the commanded (pan, tilt), rad, due at ``t_s``."""
+        dt_s = self.dt_s
+        if self._last_step_s is not None:
+            dt_s = min(max(t_s - self._last_step_s, dt_s), MAX_STEP_TICKS * dt_s)
+        self._last_step_s = t_s
         if self.mode is Mode.TRACK:
             position, velocity = self.reference.at(t_s)
             inside = np.clip(position, self.limits.lower_rad, self.limits.upper_rad)
             velocity = np.where(inside == position, velocity, 0.0)
-            self.q, self.v = follow(self.q, self.v, inside, velocity, self.limits, self.dt_s)
+            self.q, self.v = follow(self.q, self.v, inside, velocity, self.limits, dt_s)
         elif self.mode is Mode.MOVE:
             moving = ~np.isnan(self._move_target)
             target = np.where(moving, self._move_target, self.q)
-            followed = follow(self.q, self.v, target, np.zeros(2), self.limits, self.dt_s,
+            followed = follow(self.q, self.v, target, np.zeros(2), self.limits, dt_s,
                               speed_rad_s=self._move_speed)
-            braked = brake(self.q, self.v, self.limits, self.dt_s)
+            braked = brake(self.q, self.v, self.limits, dt_s)
             self.q, self.v = (np.where(moving, a, b) for a, b in zip(followed, braked,
                                                                       strict=True))
         else:
-            self.q, self.v = brake(self.q, self.v, self.limits, self.dt_s)
+            self.q, self.v = brake(self.q, self.v, self.limits, dt_s)
             if not np.any(self.v):
                 self._track(rest_at(t_s, self.q))
         return self.q.copy()
