@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -28,6 +29,7 @@ from boresight.rotator.follower import JointLimits
 from boresight.rotator.motion import RotatorMotion
 from boresight.rotator.server import RotctldServer, listen
 from boresight.rotator.setpoint_log import SetpointLog, setpoint_log_path
+from boresight.rotator.setpoints import SetpointRate
 from boresight.unit import open_unit, pantilt_from_settings
 
 DEFAULT_LISTEN = "127.0.0.1:4533"
@@ -53,26 +55,44 @@ def run(args: argparse.Namespace) -> int:
     """Serve until interrupted (the CLI turns Ctrl-C/SIGTERM into 130/143)."""
     settings = load_settings(args)
     host, port = parse_listen(args.listen)
-    pantilt = pantilt_from_settings(settings)
-    park_rad = park_joints(settings, pantilt)
-    with contextlib.ExitStack() as stack:
-        listener = stack.enter_context(listen(host, port))
-        controller = stack.enter_context(open_unit(settings, pantilt, args.port, args.log))
-        setpoint_log = (stack.enter_context(SetpointLog(setpoint_log_path(args.log)))
-                        if args.log else None)
-        motion = RotatorMotion(pantilt, joint_limits(settings), controller.ticker.rate_hz,
-                               settings.site.heading_rad, park_rad, controller.commanded_rad)
-        rotator = ControllerRotator(
-            controller, motion, info=info_line(settings),
-            limits_rad=azel_limits_rad(pantilt, settings.site.heading_rad),
-            setpoint_log=setpoint_log)
-        rotator.prime()
-        server = stack.enter_context(RotctldServer(rotator, listener))
+    with serving(settings, host, port, unit_port=args.port, log_path=args.log) as served:
+        rotator, server = served
         bound_host, bound_port = server.address
         emit(args, {"host": bound_host, "port": bound_port},
              f"rotctld on {bound_host}:{bound_port} (Ctrl-C to stop)")
         rotator.run()
     return 0
+
+
+@contextlib.contextmanager
+def serving(settings: config.Settings, host: str, port: int, *, unit_port: str | None = None,
+            log_path: str | None = None, setpoints: SetpointRate | None = None
+            ) -> Iterator[tuple[ControllerRotator, RotctldServer]]:
+    """The unit as a rotator served on ``host:port``: the rotator (call its
+    :meth:`~ControllerRotator.run` in the main thread) and the running server.
+
+    The address is bound first (so a busy one fails before the unit opens), then
+    the unit is opened (``unit_port``, default ``bus.port``; tick log at
+    ``log_path``, setpoints beside it) and read back once. On exit the server
+    closes, then the logs and the unit (torque policy) as :func:`open_unit` does.
+    ``setpoints`` replaces the stream classifier (for benchmarks).
+    """
+    pantilt = pantilt_from_settings(settings)
+    park_rad = park_joints(settings, pantilt)
+    with contextlib.ExitStack() as stack:
+        listener = stack.enter_context(listen(host, port))
+        controller = stack.enter_context(open_unit(settings, pantilt, unit_port, log_path))
+        setpoint_log = (stack.enter_context(SetpointLog(setpoint_log_path(log_path)))
+                        if log_path else None)
+        motion = RotatorMotion(pantilt, joint_limits(settings), controller.ticker.rate_hz,
+                               settings.site.heading_rad, park_rad, controller.commanded_rad,
+                               setpoints)
+        rotator = ControllerRotator(
+            controller, motion, info=info_line(settings),
+            limits_rad=azel_limits_rad(pantilt, settings.site.heading_rad),
+            setpoint_log=setpoint_log)
+        rotator.prime()
+        yield rotator, stack.enter_context(RotctldServer(rotator, listener))
 
 
 def parse_listen(spec: str) -> tuple[str, int]:
