@@ -7,6 +7,8 @@ connection's commands against a :class:`~boresight.rotator.session.Rotator`),
 makes of the clients' setpoints: :mod:`~boresight.rotator.setpoints` (steady
 stream or retarget), :mod:`~boresight.rotator.follower` (a limited per-joint
 follower) and :mod:`~boresight.rotator.motion` (the commands as one
-clocked state). :mod:`~boresight.rotator.controller_backend` is the one module
-that knows the controller: it drives it from the motion and measures ``p``.
+clocked state), with :mod:`~boresight.rotator.setpoint_log` beside the tick
+log. :mod:`~boresight.rotator.controller_backend` is the one module that knows
+the controller: it drives it from the motion and measures ``p``. The verb
+(:mod:`boresight.commands.rotctld`) wires them.
 """
