@@ -6,7 +6,7 @@ the server drives. Commands from the connections' threads update a
 the main thread (so Ctrl-C and SIGTERM unwind it), asks the motion for each
 tick's command and streams it with the controller's own primitives: a one-tick
 move (:meth:`~boresight.controller.Controller.follow`) when the command
-changes, a one-tick :meth:`~boresight.controller.Controller.hold` when it does
+changes, a one-tick :meth:`~boresight.controller.Controller.dwell` when it does
 not. Consecutive primitives keep the controller's fixed tick schedule, so this
 is its tick loop with the command computed per tick. ``p`` reports the
 *measured* direction: the forward kinematics of the last read-back angles
@@ -126,7 +126,7 @@ class ControllerRotator:
 
     def prime(self) -> None:
         """One tick that reads the unit back, so ``p`` has a measurement."""
-        self.controller.hold(self._dt_s)
+        self.controller.dwell(self._dt_s)
 
     def run(self) -> None:
         """Stream the motion's commands, one per tick, until :meth:`close` (or an
@@ -156,7 +156,7 @@ class ControllerRotator:
         with self._lock:
             command = self.motion.step(next_deadline + self._dt_s)
         if self._sent is not None and np.array_equal(command, self._sent):
-            self.controller.hold(self._dt_s)
+            self.controller.dwell(self._dt_s)
         else:
             self.controller.follow(_OneTick(command, self._dt_s))
             self._sent = command
