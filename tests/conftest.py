@@ -39,6 +39,37 @@ def _children() -> set[int]:
     return kids
 
 
+# -- units (imported here, not at the top: the block stays apart from the port fixtures) --
+
+
+@pytest.fixture(scope="session")
+def default_unit():
+    """The default config's pan-tilt unit (offsets, +-170 deg pan, -60..85 deg tilt)."""
+    from boresight import config
+    from boresight.unit import pantilt_from_settings
+
+    return pantilt_from_settings(config.load(None))
+
+
+@pytest.fixture(scope="session")
+def wide_unit():
+    """A general unit: tilted and moved mount, all three offsets, tilt up to 89.5 deg
+    (where the pan speed per unit boresight speed reaches 1/sin(0.5 deg))."""
+    import math
+
+    import numpy as np
+
+    from boresight import geometry
+    from boresight.kinematics import PanTilt
+
+    return PanTilt(
+        world_from_mount=geometry.transform_from(geometry.matrix_from_rpy([0.1, -0.2, 0.7]),
+                                                 [0.3, -0.1, 1.2]),
+        tilt_axis_in_pan=np.array([0.01, 0.0, 0.05]),
+        boresight_in_tilt=np.array([0.04, 0.01, 0.02]),
+        pan_limits=(-3.1, 3.1), tilt_limits=(-1.2, math.radians(89.5)))
+
+
 @pytest.fixture(autouse=True)
 def no_leaked_ports_or_processes():
     """Fail a test that leaves a pty/serial fd or a child process behind."""

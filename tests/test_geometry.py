@@ -377,13 +377,11 @@ def test_interpolate_transform_ends_and_rigidity(t, p0, p1, q0, q1):
     np.testing.assert_allclose(middle[:3, 3], (1 - t) * p0 + t * p1, atol=1e-12)
 
 
-def test_lerp_of_matrices_shrinks_the_basis_but_interpolate_transform_does_not():
-    """The lecture's point: LERP of rotation matrices is "NLERP without the N"."""
+def test_interpolate_transform_keeps_the_basis_unit_where_a_lerp_would_shrink_it():
+    """The lecture's point: LERP of rotation matrices is "NLERP without the N" (halfway
+    between these two, the LERP's first two columns shrink to cos 45 deg)."""
     r0 = np.eye(3)
     r1 = Rotation.from_euler("z", 90, degrees=True).as_matrix()
-    lerped = 0.5 * r0 + 0.5 * r1
-    column_norms = np.linalg.norm(lerped, axis=0)
-    np.testing.assert_allclose(column_norms[:2], np.sqrt(0.5))  # shrunk to cos 45 deg
     middle = geometry.interpolate_transform(geometry.transform_from(r0, [0, 0, 0]),
                                             geometry.transform_from(r1, [2, 0, 0]), 0.5)
     np.testing.assert_allclose(np.linalg.norm(middle[:3, :3], axis=0), 1.0, atol=1e-15)

@@ -4,7 +4,9 @@
 :func:`cases` as the planner of commit 19fc914 (before issue 12's speed-ups)
 planned them; it was written by running this file (``python
 tests/test_trajectory_reference.py``) at that commit and is not to be
-regenerated with newer code (that would pin whatever the new code does).
+regenerated with newer code (that would pin whatever the new code does). The
+units are written out here, not taken from the shared fixtures, for the same
+reason: the pins hold for these units only.
 """
 
 from __future__ import annotations

@@ -24,6 +24,7 @@ from typing import Any
 from boresight.codes import baud_register_for
 from boresight.errors import ConfigError
 from boresight.servo_models import ServoModel, model_by_name
+from boresight.trajectory import PROFILES
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -32,7 +33,6 @@ else:  # pragma: no cover - exercised on 3.10 only
 
 ENV_VAR = "BORESIGHT_CONFIG"
 TORQUE_POLICIES = ("hold", "release")
-PROFILES = ("trapezoid", "minimum_jerk")
 SERVO_PROFILE_MODES = ("stream", "servo")
 TIMINGS = ("instant", "realistic")
 

@@ -161,7 +161,7 @@ class PanTilt:
 
     # -- forward kinematics ------------------------------------------------------------
 
-    def _boresight_in_mount(self, pan, tilt) -> tuple[np.ndarray, np.ndarray]:
+    def _mount_from_boresight(self, pan, tilt) -> tuple[np.ndarray, np.ndarray]:
         """``mount_from_boresight`` as (rotation (..., 3, 3), origin (..., 3))."""
         pan, tilt = np.broadcast_arrays(np.asarray(pan, dtype=float),
                                         np.asarray(tilt, dtype=float))
@@ -192,7 +192,7 @@ class PanTilt:
             ``world_from_boresight``: column 0 is the boresight direction, column 3
             the ray's origin, m.
         """
-        rotation, origin = self._boresight_in_mount(pan, tilt)
+        rotation, origin = self._mount_from_boresight(pan, tilt)
         return self.world_from_mount @ geometry.transform_from(rotation, origin)
 
     # -- mount-frame helpers -------------------------------------------------------------
@@ -292,7 +292,7 @@ class PanTilt:
         return self._pointing_error_in_mount(angles[..., 0], angles[..., 1], target)
 
     def _pointing_error_in_mount(self, pan, tilt, target_in_mount) -> np.ndarray:
-        rotation, origin = self._boresight_in_mount(pan, tilt)
+        rotation, origin = self._mount_from_boresight(pan, tilt)
         to_target = target_in_mount - origin
         boresight = rotation[..., 0]
         return np.arctan2(np.linalg.norm(np.cross(boresight, to_target), axis=-1),

@@ -20,6 +20,7 @@ import numpy as np
 
 from boresight import geometry
 from boresight.errors import ConfigError, GeometryError
+from boresight.trajectory import trapezoid
 
 #: How a rail path orients its frames: the names a script's ``frames`` key takes.
 FRAME_METHODS = ("frenet", "rotation_minimizing")
@@ -181,18 +182,19 @@ def read_points_csv(path: str | Path) -> np.ndarray:
 
 
 def progress(duration_s: float, ramp_s: float, t_s) -> np.ndarray:
-    """Arc fraction along a path at times ``t_s``: constant speed between ramps.
+    """Arc fraction along a path at times ``t_s``: the trapezoid time scaling in seconds.
 
     The speed rises linearly from rest over ``ramp_s``, stays constant, and falls
-    to rest over the last ``ramp_s`` (a trapezoidal speed profile), so the path
-    starts and ends at rest like every other step.
+    to rest over the last ``ramp_s``, so the path starts and ends at rest like
+    every other step.
 
     Parameters
     ----------
     duration_s : float
         Time to traverse the whole path, s (> 0).
     ramp_s : float
-        Length of each ramp, s (clamped to ``duration_s / 2``).
+        Length of each ramp, s (clamped to ``duration_s / 2``; none below
+        1e-9 of the duration).
     t_s : array_like, shape (...)
         Times from the start of the path, s (clamped to [0, duration_s]).
 
@@ -202,14 +204,8 @@ def progress(duration_s: float, ramp_s: float, t_s) -> np.ndarray:
         Arc fraction in [0, 1].
     """
     ramp_s = min(max(ramp_s, 0.0), duration_s / 2.0)
-    t_s = np.clip(np.asarray(t_s, dtype=float), 0.0, duration_s)
-    if ramp_s <= 1e-9 * duration_s:  # no ramp (and no overflow from a vanishing one)
-        return t_s / duration_s
-    speed = 1.0 / (duration_s - ramp_s)  # arc fraction per second while cruising
-    rising = 0.5 * speed * t_s**2 / ramp_s
-    cruising = speed * (t_s - 0.5 * ramp_s)
-    falling = 1.0 - 0.5 * speed * (duration_s - t_s) ** 2 / ramp_s
-    return np.where(t_s < ramp_s, rising, np.where(t_s > duration_s - ramp_s, falling, cruising))
+    ramp_fraction = ramp_s / duration_s if ramp_s > 1e-9 * duration_s else 0.0
+    return trapezoid(np.asarray(t_s, dtype=float) / duration_s, ramp_fraction)[0]
 
 
 def rail_directions(points_m: np.ndarray, frames: str = "frenet",

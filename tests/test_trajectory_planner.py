@@ -1,4 +1,4 @@
-"""Tests of boresight.trajectory: time scalings, SLERP moves, joint limits, retargeting."""
+"""boresight.trajectory.planner: plan_move along the SLERP, within the joint limits, retargeting."""
 
 from __future__ import annotations
 
@@ -9,23 +9,13 @@ import pytest
 from hypothesis import HealthCheck, Phase, assume, given, seed, settings
 from hypothesis import strategies as st
 
-from boresight import config, geometry, trajectory
+from boresight import geometry, trajectory
 from boresight.errors import BoresightError
-from boresight.kinematics import PanTilt
-from boresight.trajectory import minimum_jerk, plan_move, trapezoid, trapezoid_timing
-from boresight.unit import pantilt_from_settings
+from boresight.trajectory import minimum_jerk, plan_move, trapezoid_timing
 
 DT_S = 1e-3
 SPEED_TOL = 1.002     # finite differences of dense samples vs the limits
 ACCEL_TOL = 1.01
-
-DEFAULT = pantilt_from_settings(config.load(None))
-# Tilt up to 89.5 deg: the pan speed per unit boresight speed reaches 1/sin(0.5 deg).
-WIDE = PanTilt(world_from_mount=geometry.transform_from(geometry.matrix_from_rpy([0.1, -0.2, 0.7]),
-                                                        [0.3, -0.1, 1.2]),
-               tilt_axis_in_pan=np.array([0.01, 0.0, 0.05]),
-               boresight_in_tilt=np.array([0.04, 0.01, 0.02]),
-               pan_limits=(-3.1, 3.1), tilt_limits=(-1.2, math.radians(89.5)))
 
 LOOSE = dict(joint_speed_rad_s=[50.0, 50.0], joint_accel_rad_s2=[500.0, 500.0])
 HYPOTHESIS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow],
@@ -53,98 +43,21 @@ def angle_between(a, b):
     return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
 
 
-# ----------------------------------------------------------------- time scalings
-
-
-def test_minimum_jerk_values_derivatives_and_peaks():
-    tau = np.linspace(0.0, 1.0, 20001)
-    s, ds, dds = minimum_jerk(tau)
-    np.testing.assert_allclose(s, 10 * tau**3 - 15 * tau**4 + 6 * tau**5, atol=1e-15)
-    assert s[0] == 0.0 and s[-1] == 1.0 and s[10000] == pytest.approx(0.5)
-    step = tau[1] - tau[0]
-    np.testing.assert_allclose(np.gradient(s, step)[1:-1], ds[1:-1], atol=1e-7)
-    np.testing.assert_allclose(np.gradient(ds, step)[1:-1], dds[1:-1], atol=1e-6)
-    assert ds[0] == ds[-1] == dds[0] == dds[-1] == 0.0
-    assert np.max(ds) == pytest.approx(trajectory.MINIMUM_JERK_PEAK_SPEED, rel=1e-9)
-    assert np.max(np.abs(dds)) == pytest.approx(trajectory.MINIMUM_JERK_PEAK_ACCEL, rel=1e-6)
-    np.testing.assert_array_equal(minimum_jerk([-1.0, 2.0])[0], [0.0, 1.0])
-
-
-@pytest.mark.parametrize("ramp", [0.1, 0.25, 1 / 3, 0.5])
-def test_trapezoid_is_continuous_with_bounded_acceleration(ramp):
-    tau = np.linspace(0.0, 1.0, 40001)
-    s, ds, dds = trapezoid(tau, ramp)
-    step = tau[1] - tau[0]
-    assert s[0] == 0.0 and s[-1] == pytest.approx(1.0, abs=1e-15)
-    assert np.all(np.diff(s) >= 0.0)
-    np.testing.assert_allclose(np.gradient(s, step)[1:-1], ds[1:-1], atol=1e-3)
-    speed = 1.0 / (1.0 - ramp)
-    cruise = (tau > ramp + 1e-3) & (tau < 1.0 - ramp - 1e-3)
-    np.testing.assert_allclose(ds[cruise], speed)
-    assert set(np.unique(dds)) <= {-speed / ramp, 0.0, speed / ramp}
-
-
-def test_trapezoid_rejects_a_bad_ramp():
-    with pytest.raises(ValueError, match="ramp_fraction"):
-        trapezoid(0.5, 0.7)
-
-
-def test_trapezoid_timing_triangle_and_cruise():
-    duration, ramp = trapezoid_timing(1.0, 10.0, 4.0)     # never reaches 10
-    assert ramp == 0.5 and duration == pytest.approx(1.0)
-    duration, ramp = trapezoid_timing(2.0, 1.0, 4.0)      # 0.25 s ramps, 1.75 s cruise
-    assert duration == pytest.approx(2.25) and ramp == pytest.approx(0.25 / 2.25)
-    s, ds, dds = trapezoid(np.linspace(0, 1, 9), ramp)
-    assert np.max(ds) * 2.0 / duration == pytest.approx(1.0)
-    assert np.max(dds) * 2.0 / duration**2 == pytest.approx(4.0)
-
-
-@given(distance=st.floats(0.01, 3.0), duration=st.floats(0.1, 5.0), accel=st.floats(0.1, 50.0))
-@seed(5)
-@HYPOTHESIS
-def test_trapezoid_ramp_for_duration_respects_the_acceleration(distance, duration, accel):
-    ramp = trajectory.trapezoid_ramp_for_duration(distance, duration, accel)
-    peak_accel = distance * trapezoid(0.0, ramp)[2] / duration**2
-    if accel * duration**2 >= 4.0 * distance:     # feasible within the limit
-        assert peak_accel <= accel * (1 + 1e-9)
-    else:
-        assert ramp == 0.5
-
-
-# ---------------------------------------------------------------- plan_move
-
-
-def test_start_equal_goal_has_zero_duration():
-    move = plan_move(DEFAULT, [0.3, 0.2], [0.3, 0.2], **LOOSE)
+def test_start_equal_goal_has_zero_duration(default_unit):
+    move = plan_move(default_unit, [0.3, 0.2], [0.3, 0.2], **LOOSE)
     assert move.duration_s == 0.0
     np.testing.assert_array_equal(move.sample([0.0, 1.0]), [[0.3, 0.2], [0.3, 0.2]])
     np.testing.assert_array_equal(move.velocity(0.5), [0.0, 0.0])
 
 
-def test_sample_is_vectorized_and_ends_exactly_at_start_and_goal():
-    start, goal = np.array([-1.1, -0.3]), np.array([1.3, 0.9])
-    for profile in trajectory.PROFILES:
-        move = plan_move(DEFAULT, start, goal, **LOOSE, speed_rad_s=1.0, accel_rad_s2=4.0,
-                         profile=profile)
-        assert move.sample(np.zeros((3, 4))).shape == (3, 4, 2)
-        assert move.velocity(np.zeros(5)).shape == (5, 2)
-        np.testing.assert_array_equal(move.sample(0.0), start)
-        np.testing.assert_array_equal(move.sample(-1.0), start)
-        np.testing.assert_array_equal(move.sample(move.duration_s), goal)
-        np.testing.assert_array_equal(move.sample(move.duration_s + 5.0), goal)
-        np.testing.assert_array_equal(move.goal_rad, goal)
-        np.testing.assert_allclose(move.velocity([0.0, move.duration_s]), 0.0, atol=1e-12)
-        assert not move.joint_space
-
-
-def test_samples_point_along_the_slerp_of_boresight_orientations():
+def test_samples_point_along_the_slerp_of_boresight_orientations(wide_unit):
     start, goal = np.array([-0.8, 0.1]), np.array([1.2, 0.7])
-    move = plan_move(WIDE, start, goal, **LOOSE, speed_rad_s=1.0, accel_rad_s2=3.0)
-    quat0 = geometry.quat_from_matrix(WIDE.forward(*start)[:3, :3])
-    quat1 = geometry.quat_from_matrix(WIDE.forward(*goal)[:3, :3])
+    move = plan_move(wide_unit, start, goal, **LOOSE, speed_rad_s=1.0, accel_rad_s2=3.0)
+    quat0 = geometry.quat_from_matrix(wide_unit.forward(*start)[:3, :3])
+    quat1 = geometry.quat_from_matrix(wide_unit.forward(*goal)[:3, :3])
     axis, _ = geometry.axis_angle_from_quat(
         geometry.quat_multiply(quat1, geometry.quat_conjugate(quat0)))
-    dirs = boresight(WIDE, move.sample(np.linspace(0.0, move.duration_s, 301)))
+    dirs = boresight(wide_unit, move.sample(np.linspace(0.0, move.duration_s, 301)))
     # The SLERP turns the boresight about a fixed axis: it stays on one cone...
     cone = angle_between(dirs, np.broadcast_to(axis, dirs.shape))
     assert np.ptp(cone) < 1e-6
@@ -155,12 +68,12 @@ def test_samples_point_along_the_slerp_of_boresight_orientations():
     assert np.all(np.diff(np.unwrap(swept)) >= -1e-9)
 
 
-def test_trapezoid_cruises_at_constant_boresight_angular_speed():
+def test_trapezoid_cruises_at_constant_boresight_angular_speed(default_unit):
     start, goal = np.array([-1.2, -0.2]), np.array([1.4, 0.8])
     speed, accel = 0.8, 2.0
-    move = plan_move(DEFAULT, start, goal, **LOOSE, speed_rad_s=speed, accel_rad_s2=accel)
-    quat0 = geometry.quat_from_matrix(DEFAULT.forward(*start)[:3, :3])
-    quat1 = geometry.quat_from_matrix(DEFAULT.forward(*goal)[:3, :3])
+    move = plan_move(default_unit, start, goal, **LOOSE, speed_rad_s=speed, accel_rad_s2=accel)
+    quat0 = geometry.quat_from_matrix(default_unit.forward(*start)[:3, :3])
+    quat1 = geometry.quat_from_matrix(default_unit.forward(*goal)[:3, :3])
     quat1 = quat1 * np.sign(np.dot(quat0, quat1))
     theta = 4 * math.atan2(np.linalg.norm(quat1 - quat0), np.linalg.norm(quat1 + quat0))
     expected_s, _ = trapezoid_timing(theta, speed, accel)
@@ -168,36 +81,36 @@ def test_trapezoid_cruises_at_constant_boresight_angular_speed():
     ramp_s = speed / accel
     t = np.linspace(ramp_s + 0.02, move.duration_s - ramp_s - 0.02, 400)
     h = 1e-4
-    rate = angle_between(boresight(DEFAULT, move.sample(t + h)),
-                         boresight(DEFAULT, move.sample(t - h))) / (2 * h)
+    rate = angle_between(boresight(default_unit, move.sample(t + h)),
+                         boresight(default_unit, move.sample(t - h))) / (2 * h)
     assert np.ptp(rate) / np.mean(rate) < 2e-3
     everywhere = np.linspace(0.0, move.duration_s, 2000)
-    rate_all = angle_between(boresight(DEFAULT, move.sample(everywhere + h)),
-                             boresight(DEFAULT, move.sample(everywhere - h))) / (2 * h)
+    rate_all = angle_between(boresight(default_unit, move.sample(everywhere + h)),
+                             boresight(default_unit, move.sample(everywhere - h))) / (2 * h)
     assert np.max(rate_all) <= speed * 1.002
 
 
-def test_minimum_jerk_follows_its_polynomial_for_a_given_duration():
+def test_minimum_jerk_follows_its_polynomial_for_a_given_duration(default_unit):
     start, goal = np.array([-0.5, 0.0]), np.array([0.9, 0.4])
-    move = plan_move(DEFAULT, start, goal, **LOOSE, profile="minimum_jerk", duration_s=2.0)
+    move = plan_move(default_unit, start, goal, **LOOSE, profile="minimum_jerk", duration_s=2.0)
     assert move.duration_s == pytest.approx(2.0)
     # Progress along the cone the boresight sweeps: angle about the SLERP axis.
-    quat0 = geometry.quat_from_matrix(DEFAULT.forward(*start)[:3, :3])
-    quat1 = geometry.quat_from_matrix(DEFAULT.forward(*goal)[:3, :3])
+    quat0 = geometry.quat_from_matrix(default_unit.forward(*start)[:3, :3])
+    quat1 = geometry.quat_from_matrix(default_unit.forward(*goal)[:3, :3])
     axis, _ = geometry.axis_angle_from_quat(
         geometry.quat_multiply(quat1, geometry.quat_conjugate(quat0)))
     tau = np.linspace(0.0, 1.0, 101)
-    dirs = boresight(DEFAULT, move.sample(2.0 * tau))
+    dirs = boresight(default_unit, move.sample(2.0 * tau))
     flat = dirs - np.sum(dirs * axis, axis=-1, keepdims=True) * axis
     swept = np.unwrap(np.arctan2(np.sum(np.cross(flat[0], flat) * axis, axis=-1),
                                  np.sum(flat[0] * flat, axis=-1)))
     np.testing.assert_allclose(swept / swept[-1], minimum_jerk(tau)[0], atol=1e-4)
 
 
-def test_a_given_duration_too_short_for_the_joints_is_lengthened():
+def test_a_given_duration_too_short_for_the_joints_is_lengthened(default_unit):
     limits = dict(joint_speed_rad_s=[1.0, 1.0], joint_accel_rad_s2=[2.0, 2.0])
     for profile in trajectory.PROFILES:
-        move = plan_move(DEFAULT, [0.0, 0.0], [2.0, 0.5], **limits, profile=profile,
+        move = plan_move(default_unit, [0.0, 0.0], [2.0, 0.5], **limits, profile=profile,
                          duration_s=0.5)
         assert move.duration_s > 2.0
         speed, accel = fd_peaks(move)
@@ -226,8 +139,8 @@ def plan(pantilt, args, **extra):
 @given(args=move_args())
 @seed(5)
 @HYPOTHESIS
-def test_sampled_moves_never_exceed_the_joint_limits(args):
-    move = plan(WIDE, args)
+def test_sampled_moves_never_exceed_the_joint_limits(wide_unit, args):
+    move = plan(wide_unit, args)
     speed, accel = fd_peaks(move)
     assert np.all(speed <= np.array(args["speed"]) * SPEED_TOL), (speed, move)
     assert np.all(accel <= np.array(args["accel"]) * ACCEL_TOL), (accel, move)
@@ -237,7 +150,7 @@ def test_sampled_moves_never_exceed_the_joint_limits(args):
     inside = (t > 1e-6) & (t < move.duration_s - 1e-6)
     np.testing.assert_allclose(move.velocity(t)[inside], fd_velocity[inside],
                                atol=1e-5 * (1 + np.max(args["speed"])))
-    (pan_lo, pan_hi), (tilt_lo, tilt_hi) = WIDE.pan_limits, WIDE.tilt_limits
+    (pan_lo, pan_hi), (tilt_lo, tilt_hi) = wide_unit.pan_limits, wide_unit.tilt_limits
     q = move.sample(np.linspace(0.0, move.duration_s, 2000))
     assert np.all(q[:, 0] >= min(pan_lo, *q[[0, -1], 0]) - 1e-6)
     assert np.all(q[:, 0] <= max(pan_hi, *q[[0, -1], 0]) + 1e-6)
@@ -245,10 +158,10 @@ def test_sampled_moves_never_exceed_the_joint_limits(args):
 
 
 @pytest.mark.parametrize("tilt_deg", [85.0, 88.5, 89.4])
-def test_near_the_zenith_the_pan_is_slowed_not_pushed_past_its_limits(tilt_deg):
+def test_near_the_zenith_the_pan_is_slowed_not_pushed_past_its_limits(wide_unit, tilt_deg):
     tilt = math.radians(tilt_deg)
     limits = dict(joint_speed_rad_s=[3.0, 3.0], joint_accel_rad_s2=[12.0, 12.0])
-    move = plan_move(WIDE, [-1.5, tilt], [1.5, tilt - 0.3], **limits, speed_rad_s=1.5,
+    move = plan_move(wide_unit, [-1.5, tilt], [1.5, tilt - 0.3], **limits, speed_rad_s=1.5,
                      accel_rad_s2=6.0)
     speed, accel = fd_peaks(move)
     assert np.all(speed <= 3.0 * SPEED_TOL) and np.all(accel <= 12.0 * ACCEL_TOL)
@@ -257,8 +170,8 @@ def test_near_the_zenith_the_pan_is_slowed_not_pushed_past_its_limits(tilt_deg):
         assert move.zenith_clearance_rad == pytest.approx(math.radians(90.0 - tilt_deg), abs=1e-6)
 
 
-def test_a_move_across_pan_180_goes_through_joint_space_within_the_limits():
-    move = plan_move(DEFAULT, [2.8, 0.2], [-2.8, 0.3], **LOOSE)
+def test_a_move_across_pan_180_goes_through_joint_space_within_the_limits(default_unit):
+    move = plan_move(default_unit, [2.8, 0.2], [-2.8, 0.3], **LOOSE)
     assert move.joint_space
     q = move.sample(np.linspace(0.0, move.duration_s, 500))
     assert np.all(np.abs(q[:, 0]) <= 2.8 + 1e-12)
@@ -269,13 +182,13 @@ def test_a_move_across_pan_180_goes_through_joint_space_within_the_limits():
                                                                    st.floats(-1.15, 1.5)))
 @seed(5)
 @HYPOTHESIS
-def test_retargeting_keeps_the_velocity_continuous_and_the_limits(args, when, goal2):
-    first = plan(WIDE, args)
+def test_retargeting_keeps_the_velocity_continuous_and_the_limits(wide_unit, args, when, goal2):
+    first = plan(wide_unit, args)
     t1 = when * first.duration_s
     q1, v1 = first.sample(t1), first.velocity(t1)
     assume(np.max(np.abs(np.array(goal2) - q1)) >= trajectory.STEP_BELOW_RAD)
     again = dict(args, start=tuple(q1), goal=goal2)
-    second = plan(WIDE, again, start_velocity_rad_s=v1)
+    second = plan(wide_unit, again, start_velocity_rad_s=v1)
     np.testing.assert_array_equal(second.sample(0.0), q1)
     np.testing.assert_allclose(second.velocity(0.0), v1, atol=1e-9)
     h = 1e-5
@@ -284,8 +197,10 @@ def test_retargeting_keeps_the_velocity_continuous_and_the_limits(args, when, go
     after = (second.sample(h) - second.sample(0.0)) / h
     np.testing.assert_allclose(after, before, atol=accel_bound + 1e-6)
     # The boresight's angular velocity, from the directions, does not jump either.
-    d_before = (boresight(WIDE, first.sample(t1)) - boresight(WIDE, first.sample(t1 - h))) / h
-    d_after = (boresight(WIDE, second.sample(h)) - boresight(WIDE, second.sample(0.0))) / h
+    d_before = (boresight(wide_unit, first.sample(t1))
+                - boresight(wide_unit, first.sample(t1 - h))) / h
+    d_after = (boresight(wide_unit, second.sample(h))
+               - boresight(wide_unit, second.sample(0.0))) / h
     if t1 > h:
         np.testing.assert_allclose(d_after, d_before, atol=4 * accel_bound + 1e-6)
     speed, accel = fd_peaks(second)
@@ -295,43 +210,44 @@ def test_retargeting_keeps_the_velocity_continuous_and_the_limits(args, when, go
     np.testing.assert_array_equal(second.sample(second.duration_s), goal2)
 
 
-def test_retarget_to_the_same_point_brakes_and_returns():
-    move = plan_move(DEFAULT, [0.5, 0.2], [0.5, 0.2], **LOOSE, start_velocity_rad_s=[1.0, -0.5])
+def test_retarget_to_the_same_point_brakes_and_returns(default_unit):
+    move = plan_move(default_unit, [0.5, 0.2], [0.5, 0.2], **LOOSE,
+                     start_velocity_rad_s=[1.0, -0.5])
     assert move.duration_s > 0.0
     np.testing.assert_allclose(move.velocity(0.0), [1.0, -0.5])
     np.testing.assert_array_equal(move.sample(move.duration_s), [0.5, 0.2])
 
 
-def test_retarget_along_the_path_keeps_moving():
+def test_retarget_along_the_path_keeps_moving(default_unit):
     """A velocity along the new path is carried on, not braked and restarted."""
     limits = dict(joint_speed_rad_s=[3.0, 3.0], joint_accel_rad_s2=[10.0, 10.0])
-    first = plan_move(DEFAULT, [0.0, 0.0], [1.0, 0.0], **limits, speed_rad_s=1.0,
+    first = plan_move(default_unit, [0.0, 0.0], [1.0, 0.0], **limits, speed_rad_s=1.0,
                       accel_rad_s2=2.0)
     t1 = first.duration_s / 2
-    second = plan_move(DEFAULT, first.sample(t1), [2.0, 0.0], **limits, speed_rad_s=1.0,
+    second = plan_move(default_unit, first.sample(t1), [2.0, 0.0], **limits, speed_rad_s=1.0,
                        accel_rad_s2=2.0, start_velocity_rad_s=first.velocity(t1))
     speeds = np.abs(second.velocity(np.linspace(0.0, 0.5, 50))[:, 0])
     assert np.min(speeds) >= np.abs(first.velocity(t1)[0]) - 1e-6
 
 
-def test_bad_arguments_raise_one_line_errors():
+def test_bad_arguments_raise_one_line_errors(default_unit):
     with pytest.raises(BoresightError, match="profile"):
-        plan_move(DEFAULT, [0, 0], [1, 0], **LOOSE, profile="bang_bang")
+        plan_move(default_unit, [0, 0], [1, 0], **LOOSE, profile="bang_bang")
     with pytest.raises(BoresightError, match="joint limits must be positive"):
-        plan_move(DEFAULT, [0, 0], [1, 0], joint_speed_rad_s=[1, 0], joint_accel_rad_s2=[1, 1])
+        plan_move(default_unit, [0, 0], [1, 0], joint_speed_rad_s=[1, 0], joint_accel_rad_s2=[1, 1])
     with pytest.raises(BoresightError, match="goal_rad"):
-        plan_move(DEFAULT, [0, 0], [1, math.nan], **LOOSE)
+        plan_move(default_unit, [0, 0], [1, math.nan], **LOOSE)
     with pytest.raises(BoresightError, match="duration_s"):
-        plan_move(DEFAULT, [0, 0], [1, 0], **LOOSE, duration_s=-1.0)
+        plan_move(default_unit, [0, 0], [1, 0], **LOOSE, duration_s=-1.0)
 
 
-def test_retarget_towards_a_limit_brakes_inside_it():
+def test_retarget_towards_a_limit_brakes_inside_it(default_unit):
     """Heading for pan +170 deg at 2 rad/s: the new move stops short of the limit."""
     limits = dict(joint_speed_rad_s=[3.0, 3.0], joint_accel_rad_s2=[12.0, 12.0])
-    move = plan_move(DEFAULT, [2.7, 0.1], [0.0, 0.2], **limits, speed_rad_s=1.5,
+    move = plan_move(default_unit, [2.7, 0.1], [0.0, 0.2], **limits, speed_rad_s=1.5,
                      accel_rad_s2=6.0, start_velocity_rad_s=[2.0, 0.0])
     q = move.sample(np.linspace(0.0, move.duration_s, 3000))
-    assert np.max(q[:, 0]) <= DEFAULT.pan_limits[1]
+    assert np.max(q[:, 0]) <= default_unit.pan_limits[1]
     assert np.max(q[:, 0]) >= 2.7 + 2.0**2 / (2 * 12.0) - 1e-3      # it did have to stop
     np.testing.assert_allclose(move.velocity(0.0), [2.0, 0.0])
     speed, accel = fd_peaks(move)

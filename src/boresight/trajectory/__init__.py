@@ -1,0 +1,46 @@
+"""Moves: SLERP of boresight orientations, time-scaled under joint limits.
+
+:func:`plan_move` plans a move from ``start_rad`` to ``goal_rad`` (both (pan,
+tilt), rad), from rest or while moving, and returns a :class:`Move` that is
+sampled every tick. The parts, bottom up, one idea a module:
+
+:mod:`~boresight.trajectory.scaling`
+    Fixed-shape time scalings ``s(t / T)``: the trapezoid and minimum jerk.
+:mod:`~boresight.trajectory.joint_path`
+    SLERP of the boresight orientations, turned into one continuous joint
+    branch ``q(s)`` (or the straight line in joint space near the zenith).
+:mod:`~boresight.trajectory.phase_plane`
+    The time-optimal scaling along a path under joint and boresight limits
+    (TOPP-RA's reachability analysis).
+:mod:`~boresight.trajectory.move`
+    The planned move: the scaled path plus a retarget's blend or brake.
+:mod:`~boresight.trajectory.planner`
+    :func:`plan_move`: which path, which scaling, the fit within the joint
+    limits, and the choice between carrying on and braking when retargeting.
+
+Only :mod:`boresight.geometry` and :mod:`boresight.kinematics` are below it.
+"""
+
+from boresight.trajectory.joint_path import ZENITH_CLEARANCE_RAD
+from boresight.trajectory.move import Move
+from boresight.trajectory.planner import (
+    BLEND_ACCEL_SHARE,
+    BLEND_BELOW_RAD_S,
+    CHECK_LIMIT_SHARE,
+    STEP_BELOW_RAD,
+    plan_move,
+)
+from boresight.trajectory.scaling import (
+    MINIMUM_JERK_PEAK_ACCEL,
+    MINIMUM_JERK_PEAK_SPEED,
+    PROFILES,
+    minimum_jerk,
+    trapezoid,
+    trapezoid_ramp_for_duration,
+    trapezoid_timing,
+)
+
+__all__ = ["BLEND_ACCEL_SHARE", "BLEND_BELOW_RAD_S", "CHECK_LIMIT_SHARE",
+           "MINIMUM_JERK_PEAK_ACCEL", "MINIMUM_JERK_PEAK_SPEED", "PROFILES", "STEP_BELOW_RAD",
+           "ZENITH_CLEARANCE_RAD", "Move", "minimum_jerk", "plan_move", "trapezoid",
+           "trapezoid_ramp_for_duration", "trapezoid_timing"]
