@@ -102,6 +102,29 @@ class _ScalarOps:
         return float(math.ceil(x)) if math.isfinite(x) else x
 
 
+def quat_mount_from_boresight(pan, tilt) -> np.ndarray:
+    """The boresight frame's orientation in the mount frame, ``Rz(pan) Ry(-tilt)``, as quaternions.
+
+    The same rotation as :meth:`PanTilt.forward`'s (without the mount and the
+    offsets, which do not turn it), in closed form:
+    ``(sin(pan/2) sin(tilt/2), -cos(pan/2) sin(tilt/2), sin(pan/2) cos(tilt/2),
+    cos(pan/2) cos(tilt/2))``.
+
+    Parameters
+    ----------
+    pan, tilt : float or array_like, shape (...)
+        Joint angles, rad (broadcast together).
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 4)
+        Unit quaternions (x, y, z, w).
+    """
+    half_pan, half_tilt = 0.5 * np.asarray(pan, dtype=float), 0.5 * np.asarray(tilt, dtype=float)
+    sp, cp, st, ct = np.sin(half_pan), np.cos(half_pan), np.sin(half_tilt), np.cos(half_tilt)
+    return np.stack(np.broadcast_arrays(sp * st, -cp * st, sp * ct, cp * ct), axis=-1)
+
+
 def _vector(value, name: str, size: int) -> np.ndarray:
     array = np.array(value, dtype=float)
     if array.shape != (size,) or not np.all(np.isfinite(array)):

@@ -37,7 +37,7 @@ from functools import cached_property
 import numpy as np
 
 from boresight import geometry
-from boresight.kinematics import TWO_PI, PanTilt
+from boresight.kinematics import TWO_PI, PanTilt, quat_mount_from_boresight
 
 ZENITH_CLEARANCE_RAD = math.radians(2.0)
 """Closest approach of the boresight to the pan axis below which a move goes
@@ -69,6 +69,8 @@ class JointPath:
         Each segment's cubic in ``sigma = (s - s_k) / delta_k``, lowest power first.
     rate : numpy.ndarray, shape (K+1,)
         The boresight's orientation rate per unit ``s`` at the nodes, rad.
+    end : numpy.ndarray, shape (2,)
+        ``q(1)``, exactly (the goal), rad.
     joint_space : bool
         True for the straight line in joint space (not the SLERP).
     zenith_clearance_rad : float
@@ -79,6 +81,7 @@ class JointPath:
     delta: np.ndarray
     coef: np.ndarray
     rate: np.ndarray
+    end: np.ndarray
     joint_space: bool
     zenith_clearance_rad: float
 
@@ -90,7 +93,7 @@ class JointPath:
         m0, m1 = dq_ds[:-1] * delta[:, None], dq_ds[1:] * delta[:, None]
         coef = np.stack([q0, m0, 3.0 * (q1 - q0) - 2.0 * m0 - m1,
                          2.0 * (q0 - q1) + m0 + m1], axis=1)
-        return cls(s_nodes, delta, coef, rate, joint_space, clearance)
+        return cls(s_nodes, delta, coef, rate, q[-1].copy(), joint_space, clearance)
 
     @cached_property
     def derivatives_at_nodes(self):
@@ -125,15 +128,63 @@ class JointPath:
         return out
 
 
-def boresight_frames(pantilt: PanTilt, angles) -> np.ndarray:
-    """Boresight orientations in the world, (..., 3, 3), of (pan, tilt) (..., 2)."""
-    return pantilt.forward(angles[..., 0], angles[..., 1])[..., :3, :3]
+class PathScaling:
+    """A joint path run at a time scaling: what the scalings share.
+
+    A subclass has ``path`` (the :class:`JointPath`), ``duration_s``,
+    ``locate(t, seg)`` (segment, ``sigma``, ``ds/dt``, ``d2s/dt2`` at times ``t``)
+    and ``check_times()`` (times spread over every segment, with their segments
+    or None).
+    """
+
+    def state(self, t, order, seg=None):
+        """``q`` and up to ``order`` (0-2) time derivatives at times ``t`` (...) from the start.
+
+        At rest outside [0, ``duration_s``), and exactly at the path's end from
+        ``duration_s`` on. Returns a list of ``order + 1`` arrays (..., 2).
+        """
+        seg, sigma, sdot, sddot = self.locate(t, seg)
+        parts = self.path.evaluate(seg, sigma, order)
+        out = [np.where((t >= self.duration_s)[..., None], self.path.end, parts[0])]
+        if order >= 1:
+            moving = ((t >= 0.0) & (t < self.duration_s))[..., None]
+            out.append(np.where(moving, parts[1] * sdot[..., None], 0.0))
+            if order >= 2:
+                accel = parts[2] * (sdot**2)[..., None] + parts[1] * sddot[..., None]
+                out.append(np.where(moving, accel, 0.0))
+        return out
+
+    @cached_property
+    def checked(self):
+        """Its check times (M,) and ``q``, velocity and acceleration (M, 2) there.
+
+        Computed once: a move checks its path at these times whatever it adds.
+        """
+        t, seg = self.check_times()
+        return (t, *self.state(t, 2, seg))
 
 
-def relative_rotation(quat_a, quat_b):
-    """Axis (..., 3) and angle (...) rad of the world rotation from ``quat_a`` to ``quat_b``."""
-    return geometry.axis_angle_from_quat(
-        geometry.quat_multiply(quat_b, geometry.quat_conjugate(quat_a)))
+def slerp_turn(start, goal) -> tuple[np.ndarray, float]:
+    """The turn of the boresight frame from (pan, tilt) ``start`` to ``goal`` (each (2,) rad).
+
+    Returns its axis (3,) in the mount frame (+x for no turn) and its angle in
+    [0, pi], rad: the rotation ``q_goal q_start^-1`` of the two orientations
+    (:func:`~boresight.kinematics.quat_mount_from_boresight`), the one the SLERP
+    turns through at a constant rate. (In the world the axis is turned by the
+    mount's rotation; the angle is the same.)
+    """
+    (x1, y1, z1, w1), (x2, y2, z2, w2) = quat_mount_from_boresight(
+        np.array([start[0], goal[0]]), np.array([start[1], goal[1]])).tolist()
+    # q2 * conj(q1), conj(q1) = (-x1, -y1, -z1, w1), in plain floats (two quaternions).
+    x = -w2 * x1 + x2 * w1 - y2 * z1 + z2 * y1
+    y = -w2 * y1 + x2 * z1 + y2 * w1 - z2 * x1
+    z = -w2 * z1 - x2 * y1 + y2 * x1 + z2 * w1
+    w = w2 * w1 + x2 * x1 + y2 * y1 + z2 * z1
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    sin_half = math.sqrt(x * x + y * y + z * z)
+    axis = np.array([x, y, z]) / sin_half if sin_half > 0.0 else np.array([1.0, 0.0, 0.0])
+    return axis, 2.0 * math.atan2(sin_half, w)
 
 
 def _wrapped(angle):
@@ -174,19 +225,26 @@ def slerp_path(pantilt: PanTilt, start, goal) -> JointPath | None:
     docstring) or the two orientations are the same.
 
     Its derivative is exact: the SLERP turns the boresight frame at the constant
-    world rate ``omega = theta * axis``, so the direction ``d`` changes by
-    ``omega x d``; with the boresight frame's (y, z) at ``q`` (no roll), that is
-    ``pan' = omega.z / cos(tilt)``, ``tilt' = -omega.y``.
+    rate ``omega = theta * axis`` (mount frame), so the direction ``d`` changes by
+    ``omega x d``; with the boresight frame's axes (y, z) at ``q`` (no roll), that
+    is ``pan' = (omega . z) / cos(tilt)``, ``tilt' = -(omega . y)``.
     """
-    ends = boresight_frames(pantilt, np.stack([start, goal]))
-    axis, theta = relative_rotation(*geometry.quat_from_matrix(ends))
-    theta = float(theta)
+    axis, theta = slerp_turn(start, goal)
     if theta <= _SAME_TOL_RAD:
         return None
+    # Rodrigues, d(s) = along + rest cos(s theta) + across sin(s theta) for the
+    # first direction d0 = along + rest about the axis, turned into the world once.
+    pan, tilt = start
+    first = np.array([math.cos(pan) * math.cos(tilt), math.sin(pan) * math.cos(tilt),
+                      math.sin(tilt)])
+    along = np.dot(axis, first) * axis
+    world = pantilt.world_from_mount[:3, :3]
+    along_w, rest_w, across_w = np.stack([along, first - along, np.cross(axis, first)]) @ world.T
 
     def directions(s):
-        """Boresight directions (K, 3) of the SLERP at ``s`` (K,): ``d0`` turned about its axis."""
-        return geometry.rotate_about_axis(ends[0, :, 0], axis, s * theta)
+        """Boresight directions (K, 3) in the world of the SLERP at ``s`` (K,)."""
+        angle = (s * theta)[:, None]
+        return along_w + rest_w * np.cos(angle) + across_w * np.sin(angle)
 
     s_coarse = np.linspace(0.0, 1.0, _COARSE_NODES)
     coarse = continuous_angles(pantilt, directions(s_coarse), start)
@@ -208,10 +266,12 @@ def slerp_path(pantilt: PanTilt, start, goal) -> JointPath | None:
     if clearance < ZENITH_CLEARANCE_RAD:
         return None
     q[0], q[-1] = start, goal
-    frames = boresight_frames(pantilt, q)
-    omega = theta * axis
-    dq_ds = np.stack((frames[:, :, 2] @ omega / np.cos(q[:, 1]), -(frames[:, :, 1] @ omega)),
-                     axis=-1)
+    # The boresight frame's y and z in the mount at q, dotted with omega (mount frame).
+    omega_x, omega_y, omega_z = theta * axis
+    cos_pan, sin_pan = np.cos(q[:, 0]), np.sin(q[:, 0])
+    cos_tilt, sin_tilt = np.cos(q[:, 1]), np.sin(q[:, 1])
+    dq_ds = np.stack((omega_z - sin_tilt * (cos_pan * omega_x + sin_pan * omega_y) / cos_tilt,
+                      sin_pan * omega_x - cos_pan * omega_y), axis=-1)
     rate = np.full(s_nodes.shape, theta)
     return JointPath.hermite(s_nodes, q, dq_ds, rate, False, clearance)
 
@@ -226,8 +286,9 @@ def joint_space_path(pantilt: PanTilt, start, goal) -> JointPath:
     s_nodes = np.linspace(0.0, 1.0, _JOINT_SPACE_SEGMENTS + 1)
     q = start + s_nodes[:, None] * (goal - start)
     q[-1] = goal
-    quats = geometry.quat_from_matrix(boresight_frames(pantilt, q))
-    seg_rate = relative_rotation(quats[:-1], quats[1:])[1] / np.diff(s_nodes)
+    quats = quat_mount_from_boresight(q[:, 0], q[:, 1])
+    turns = geometry.quat_multiply(quats[1:], geometry.quat_conjugate(quats[:-1]))
+    seg_rate = geometry.axis_angle_from_quat(turns)[1] / np.diff(s_nodes)
     rate = np.maximum(np.concatenate([seg_rate[:1], seg_rate]),
                       np.concatenate([seg_rate, seg_rate[-1:]]))
     dq_ds = np.broadcast_to(goal - start, q.shape)

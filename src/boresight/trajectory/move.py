@@ -137,46 +137,44 @@ class Move:
     def checked(self):
         """Times (M,), joint angles, velocities and accelerations (M, 2) at the checked points.
 
-        Spread densely over every segment of the path and over the blend and
-        the brake: the points the planner holds within the joint limits.
+        Spread densely over every segment of the path (its own check times,
+        after the brake) and over the blend and the brake: the points the
+        planner holds within the joint limits.
         """
-        times, segs = [], []
+        times, states = [], []
         if self.scaling is not None:
-            t, seg = self.scaling.check_times()
-            times.append(t + self._brake_s)
-            segs.append(seg)
+            t_path, *path_state = self.scaling.checked
+            t = t_path + self._brake_s
+            times.append(t)
+            states.append(self._with_parts(path_state, t, 2))
         for part, count in ((self.brake, _BRAKE_CHECKS), (self.blend, _BLEND_CHECKS)):
             if part is not None:
-                times.append(np.linspace(0.0, part.duration_s, count))
-                segs.append(np.full(count, -1))
+                t = np.linspace(0.0, part.duration_s, count)
+                times.append(t)
+                states.append(self._state(t, 2))
         if not times:
             return np.zeros(1), self.start_rad[None, :], np.zeros((1, 2)), np.zeros((1, 2))
-        t = np.concatenate(times)
-        seg = None if segs[0] is None else np.concatenate(segs)
-        return (t, *self._state(t, 2, seg))
+        q, velocity, accel = (np.concatenate(part) for part in zip(*states, strict=True))
+        return np.concatenate(times), q, velocity, accel
 
     def __repr__(self):
         return (f"Move({self.profile}, {self.start_rad.tolist()} -> {self.goal_rad.tolist()} rad,"
                 f" {self.duration_s:.4f} s{', joint space' if self.joint_space else ''})")
 
-    def _state(self, t, order, seg=None):
+    def _state(self, t, order):
         """q and up to ``order`` time derivatives at times ``t`` (already an array)."""
-        shape = t.shape + (2,)
         if self.scaling is None:
+            shape = t.shape + (2,)
             out = [np.broadcast_to(self.goal_rad, shape).copy()]
             out += [np.zeros(shape) for _ in range(order)]
         else:
-            t_path = t - self._brake_s
-            seg, sigma, sdot, sddot = self.scaling.locate(t_path, seg)
-            parts = self.scaling.path.evaluate(seg, sigma, order)
-            done = (t_path >= self._path_s) | (t >= self.duration_s)
-            out = [np.where(done[..., None], self.goal_rad, parts[0])]
-            if order >= 1:
-                moving = ((t_path >= 0.0) & (t_path < self._path_s))[..., None]
-                out.append(np.where(moving, parts[1] * sdot[..., None], 0.0))
-                if order >= 2:
-                    accel = parts[2] * (sdot**2)[..., None] + parts[1] * sddot[..., None]
-                    out.append(np.where(moving, accel, 0.0))
+            out = self.scaling.state(t - self._brake_s, order)
+        return self._with_parts(out, t, order)
+
+    def _with_parts(self, out, t, order):
+        """The path's ``out`` (list of arrays (..., 2)) at times ``t`` with the blend and
+        the brake added, exactly at the start at 0 and at the goal from ``duration_s``."""
+        out = list(out)
         if self.blend is not None:
             self.blend.add_to(out, t, order)
         if self.brake is not None:

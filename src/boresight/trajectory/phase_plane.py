@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from boresight.trajectory.joint_path import JointPath
+from boresight.trajectory.joint_path import JointPath, PathScaling
 
 PLAN_LIMIT_SHARE = 0.98
 """Share of the joint limits the time-optimal scaling plans for (the rest is
@@ -57,7 +57,7 @@ class Limits:
     boresight_accel: float | None
 
 
-class PhasePlane:
+class PhasePlane(PathScaling):
     """A piecewise constant ``s''`` per path segment: the time-optimal scaling.
 
     Parameters

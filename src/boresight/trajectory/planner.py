@@ -56,15 +56,13 @@ import math
 
 import numpy as np
 
-from boresight import geometry
 from boresight.errors import BoresightError
 from boresight.kinematics import PanTilt
 from boresight.trajectory.joint_path import (
     PATH_TOL_RAD,
-    boresight_frames,
     joint_space_path,
-    relative_rotation,
     slerp_path,
+    slerp_turn,
 )
 from boresight.trajectory.move import Blend, Brake, Move
 from boresight.trajectory.phase_plane import Limits, PhasePlane
@@ -201,8 +199,7 @@ def _fastest_s(pantilt, start, goal, limits, boresight_limited):
     bound = max(trapezoid_timing(abs(float(g - s)), _BOUND_SLACK * v, _BOUND_SLACK * a)[0]
                 for g, s, v, a in zip(goal, start, limits.speed, limits.accel, strict=True))
     if boresight_limited and (limits.boresight_speed or limits.boresight_accel):
-        frames = boresight_frames(pantilt, np.stack([start, goal]))
-        theta = float(relative_rotation(*geometry.quat_from_matrix(frames))[1])
+        theta = slerp_turn(start, goal)[1]
         speed, accel = (math.inf if limit is None else _BOUND_SLACK * limit
                         for limit in (limits.boresight_speed, limits.boresight_accel))
         bound = max(bound, trapezoid_timing(theta, speed, accel)[0])

@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 
+from boresight.trajectory.joint_path import PathScaling
+
 #: The time scalings a move can be planned with (``motion.profile`` in the config).
 PROFILES = ("trapezoid", "minimum_jerk")
 
@@ -141,7 +143,7 @@ def trapezoid_ramp_for_duration(distance, duration_s, accel=None):
     return min(0.5, max(speed / (accel * duration_s), 1e-6))
 
 
-class ShapedScaling:
+class ShapedScaling(PathScaling):
     """A unit scaling run along a joint path: ``s = shape(t / T)``.
 
     Parameters
