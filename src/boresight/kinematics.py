@@ -120,9 +120,10 @@ def quat_mount_from_boresight(pan, tilt) -> np.ndarray:
     numpy.ndarray, shape (..., 4)
         Unit quaternions (x, y, z, w).
     """
-    half_pan, half_tilt = 0.5 * np.asarray(pan, dtype=float), 0.5 * np.asarray(tilt, dtype=float)
-    sp, cp, st, ct = np.sin(half_pan), np.cos(half_pan), np.sin(half_tilt), np.cos(half_tilt)
-    return np.stack(np.broadcast_arrays(sp * st, -cp * st, sp * ct, cp * ct), axis=-1)
+    half = 0.5 * np.stack(np.broadcast_arrays(np.asarray(pan, dtype=float),
+                                              np.asarray(tilt, dtype=float)))
+    (sp, st), (cp, ct) = np.sin(half), np.cos(half)
+    return np.stack((sp * st, -cp * st, sp * ct, cp * ct), axis=-1)
 
 
 def _vector(value, name: str, size: int) -> np.ndarray:

@@ -201,9 +201,14 @@ def continuous_angles(pantilt: PanTilt, directions, start) -> np.ndarray:
     predecessor depends only on the two directions, not on which branch the
     predecessor is on; the whole turns (2 pi) then add up as integers. (Ties
     aside; and a direction exactly along the pan axis gets pan 0 instead of the
-    previous pan, which only matters within the zenith clearance.)
+    previous pan, which only matters within the zenith clearance.) The
+    directions are unit vectors (not checked).
     """
-    angles = pantilt.angles_from_direction(directions)
+    # atan2's angles in the mount, on either branch: the steps below pick the branch.
+    in_mount = directions @ pantilt.world_from_mount[:3, :3]
+    angles = np.stack((np.arctan2(in_mount[:, 1], in_mount[:, 0]),
+                       np.arctan2(in_mount[:, 2], np.hypot(in_mount[:, 0], in_mount[:, 1]))),
+                      axis=-1)
     before = np.concatenate([start[None, :], angles[:-1]])
     step = angles - before
     same = _wrapped(step[:, 0]) ** 2 + _wrapped(step[:, 1]) ** 2
@@ -235,11 +240,12 @@ def slerp_path(pantilt: PanTilt, start, goal) -> JointPath | None:
     # Rodrigues, d(s) = along + rest cos(s theta) + across sin(s theta) for the
     # first direction d0 = along + rest about the axis, turned into the world once.
     pan, tilt = start
-    first = np.array([math.cos(pan) * math.cos(tilt), math.sin(pan) * math.cos(tilt),
-                      math.sin(tilt)])
-    along = np.dot(axis, first) * axis
-    world = pantilt.world_from_mount[:3, :3]
-    along_w, rest_w, across_w = np.stack([along, first - along, np.cross(axis, first)]) @ world.T
+    x, y, z = math.cos(pan) * math.cos(tilt), math.sin(pan) * math.cos(tilt), math.sin(tilt)
+    k_x, k_y, k_z = axis.tolist()
+    along = (k_x * x + k_y * y + k_z * z) * axis
+    across = (k_y * z - k_z * y, k_z * x - k_x * z, k_x * y - k_y * x)
+    along_w, rest_w, across_w = (np.array([along, (x, y, z) - along, across])
+                                 @ pantilt.world_from_mount[:3, :3].T)
 
     def directions(s):
         """Boresight directions (K, 3) in the world of the SLERP at ``s`` (K,)."""

@@ -69,7 +69,7 @@ class PhasePlane(PathScaling):
     u : numpy.ndarray, shape (K,)
         ``d2s/dt2`` on each segment.
     replan : tuple or None
-        The ``(limits, x_start, scale, reserve)`` it was planned with.
+        The ``(limits, x_start, scale, reserve, rows)`` it was planned with.
     """
 
     def __init__(self, path: JointPath, x: np.ndarray, u: np.ndarray, replan=None):
@@ -88,27 +88,36 @@ class PhasePlane(PathScaling):
 
     @classmethod
     def plan(cls, path: JointPath, limits: Limits, x_start: float, scale=None,
-             reserve=None) -> PhasePlane:
-        """Plan from ``x_start = (ds/dt)^2`` at s = 0; see :func:`time_optimal`."""
+             reserve=None, rows=None) -> PhasePlane:
+        """Plan from ``x_start = (ds/dt)^2`` at s = 0; see :func:`time_optimal`.
+
+        ``rows``: the path's :class:`BoundRows` (made here if None).
+        """
         scale = np.ones(len(path.delta)) if scale is None else scale
-        x, u = time_optimal(path, limits, x_start, scale, reserve)
-        return cls(path, x, u, (limits, x_start, scale, reserve))
+        rows = BoundRows(path, limits.boresight_accel is not None) if rows is None else rows
+        x, u = time_optimal(rows, limits, x_start, scale, reserve)
+        return cls(path, x, u, (limits, x_start, scale, reserve, rows))
 
     def stretched(self, factor: float) -> PhasePlane:
         """The same scaling ``factor`` times slower (speeds over ``factor``)."""
-        limits, x_start, scale, reserve = self._replan
+        limits, x_start, scale, reserve, rows = self._replan
         return PhasePlane(self.path, self.x / factor**2, self.u / factor**2,
-                          (limits, x_start / factor**2, scale / factor**2, reserve))
+                          (limits, x_start / factor**2, scale / factor**2, reserve, rows))
 
     def slowed_where(self, times, ratios) -> PhasePlane:
         """Re-planned with the limits of the segments holding ``times`` lowered by ``ratios``**2."""
-        limits, x_start, scale, reserve = self._replan
+        limits, x_start, scale, reserve, rows = self._replan
         seg = np.clip(np.searchsorted(self.t_nodes, times, side="right") - 1, 0, len(self.u) - 1)
         worst = np.ones(len(self.u))
         np.maximum.at(worst, seg, ratios)
         # The neighbours too: the excess of a segment is also set by its approach.
         worst = np.maximum(worst, np.maximum(np.r_[worst[1:], 1.0], np.r_[1.0, worst[:-1]]))
-        return PhasePlane.plan(self.path, limits, x_start, scale / worst**2, reserve)
+        return PhasePlane.plan(self.path, limits, x_start, scale / worst**2, reserve, rows)
+
+    def reserving(self, reserve) -> PhasePlane:
+        """Re-planned leaving ``reserve`` of the joint limits (see :func:`time_optimal`)."""
+        limits, x_start, scale, _, rows = self._replan
+        return PhasePlane.plan(self.path, limits, x_start, scale, reserve, rows)
 
     @property
     def start_sdot(self) -> float:
@@ -136,7 +145,42 @@ class PhasePlane(PathScaling):
         return self.t_nodes[seg] + np.tile(_CHECK_FRACTIONS, len(self.u)) * dt[seg], seg
 
 
-def time_optimal(path: JointPath, limits: Limits, x_start: float, scale: np.ndarray, reserve):
+class BoundRows:
+    """The bound rows of the scaling along a path, as far as they do not depend on
+    the limits' values (a path is planned several times over).
+
+    Six rows per segment bound ``a u + b x``: each joint at the segment's start
+    and end, then the boresight at both (``a`` its rate, ``b`` 0). Arrays (K, 6),
+    pairs of rows (K, 6, 6), nodes (K+1, 2).
+    """
+
+    def __init__(self, path: JointPath, boresight_limited: bool):
+        delta = path.delta
+        d1s, d2s, d1e, d2e = path.derivatives_at_nodes
+        n_seg = len(delta)
+        self.rate = path.rate
+        a = np.concatenate([d1s, d1e + 2.0 * delta[:, None] * d2e, path.rate[:-1, None],
+                            path.rate[1:, None]], axis=1)
+        b = np.concatenate([d2s, d2e, np.zeros((n_seg, 2))], axis=1)
+        bounded = a if boresight_limited else a[:, :4]
+        self.zero = np.abs(a) < _ZERO_ROW * max(float(np.max(np.abs(bounded))), 1e-300)
+        safe_a = np.where(self.zero, 1.0, a)
+        self.abs_a = np.abs(safe_a)
+        self.slope = np.where(self.zero, 0.0, -b / safe_a)   # u within -bound - d x .. bound - d x
+        self.abs_b = np.abs(b)
+        self.x_only = self.zero & (self.abs_b > 0.0)         # rows with no u: |b| x <= lim
+        self.abs_d1_nodes = np.abs(np.concatenate([d1s, d1e[-1:]]))
+        self.gap = self.slope[:, :, None] - self.slope[:, None, :]
+        self.gap_positive = self.gap > 0.0
+        self.h = 0.5 / delta
+        self.slope_h = self.slope + self.h[:, None]
+        self.rising = self.slope_h > 0.0
+        self.falling = self.slope_h < 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.gain = np.where(self.rising, self.h[:, None] / self.slope_h, 0.0)
+
+
+def time_optimal(rows: BoundRows, limits: Limits, x_start: float, scale: np.ndarray, reserve):
     """The discrete time-optimal scaling: ``x_k = (ds/dt)^2`` at nodes, ``u_k = d2s/dt2``.
 
     Each segment's ``(x_k, u_k)`` must keep ``|q' u + q'' x| <= accel`` at both of
@@ -146,8 +190,8 @@ def time_optimal(path: JointPath, limits: Limits, x_start: float, scale: np.ndar
 
     Parameters
     ----------
-    path : JointPath
-        The path.
+    rows : BoundRows
+        The path's bound rows.
     limits : Limits
         The limits.
     x_start : float
@@ -163,74 +207,112 @@ def time_optimal(path: JointPath, limits: Limits, x_start: float, scale: np.ndar
     x : numpy.ndarray, shape (K+1,)
     u : numpy.ndarray, shape (K,)
     """
-    delta = path.delta
-    d1s, d2s, d1e, d2e = path.derivatives_at_nodes
-    n_seg = len(delta)
+    n_seg = len(rows.h)
     accel = np.broadcast_to(limits.accel * PLAN_LIMIT_SHARE, (n_seg, 2))
     speed = np.broadcast_to(limits.speed * PLAN_LIMIT_SHARE, (n_seg + 1, 2))
     if reserve is not None:
         speed = np.maximum(speed - reserve[0], 0.1 * speed)
         accel = np.maximum(accel - reserve[1], 0.1 * accel)
-    # Six rows per segment: each joint at the segment's start and end, then the
-    # boresight at both (unbounded without a boresight limit).
     boresight_accel = math.inf if limits.boresight_accel is None else limits.boresight_accel
-    a = np.concatenate([d1s, d1e + 2.0 * delta[:, None] * d2e, path.rate[:-1, None],
-                        path.rate[1:, None]], axis=1)
-    b = np.concatenate([d2s, d2e, np.zeros((n_seg, 2))], axis=1)
     lim = np.concatenate([accel, accel, np.full((n_seg, 2), boresight_accel)],
                          axis=1) * scale[:, None]
-    bounded = a if limits.boresight_accel is not None else a[:, :4]
-    zero = np.abs(a) < _ZERO_ROW * max(float(np.max(np.abs(bounded))), 1e-300)
-    safe_a = np.where(zero, 1.0, a)
-    bound = np.where(zero, np.inf, lim / np.abs(safe_a))   # u within -bound - d x .. bound - d x
-    slope = np.where(zero, 0.0, -b / safe_a)
     with np.errstate(divide="ignore", invalid="ignore"):
+        bound = np.where(rows.zero, np.inf, lim / rows.abs_a)
         # Speed limits at the nodes.
-        d1_nodes = np.concatenate([d1s, d1e[-1:]])
-        x_speed = np.min(np.where(np.abs(d1_nodes) > 0.0,
-                                  (speed / np.abs(d1_nodes)) ** 2, np.inf),
-                         axis=1)
+        x_speed = np.min(np.where(rows.abs_d1_nodes > 0.0, (speed / rows.abs_d1_nodes) ** 2,
+                                  np.inf), axis=1)
         if limits.boresight_speed is not None:
-            x_speed = np.minimum(x_speed, (limits.boresight_speed / path.rate) ** 2)
+            x_speed = np.minimum(x_speed, (limits.boresight_speed / rows.rate) ** 2)
         x_speed[1:-1] *= np.minimum(scale[1:], scale[:-1])
         x_speed[[0, -1]] *= scale[[0, -1]]
-        # Rows with no u: |b| x <= lim.
-        x_max = np.min(np.where(zero & (np.abs(b) > 0.0), lim / np.abs(b), np.inf), axis=1)
+        x_max = np.min(np.where(rows.x_only, lim / rows.abs_b, np.inf), axis=1)
         # Lower bound of row i below upper bound of row j.
-        gap = slope[:, :, None] - slope[:, None, :]
         room = bound[:, :, None] + bound[:, None, :]
-        x_max = np.minimum(x_max, np.min(np.where(gap > 0.0, room / gap, np.inf), axis=(1, 2)))
-    x_max = np.minimum(x_max, np.minimum(x_speed[:-1], np.append(x_speed[1:-1], np.inf)))
-
-    # Backward pass: beta_k, the largest x_k from which x_{k+1} <= beta_{k+1} is
-    # reachable, is min(x_max_k, min_i(gain_i beta_{k+1} + offset_i)): rows with
-    # slope + h > 0 bound it through the deceleration they allow, rows with
-    # slope + h < 0 (a deceleration that would reverse the motion) bound it flat.
-    h = (0.5 / delta)[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rising = slope + h > 0.0
-        gain = np.where(rising, h / (slope + h), 0.0)
-        offset = np.where(rising, bound / (slope + h), np.inf)
-        flat = np.min(np.where(slope + h < 0.0, bound / -(slope + h), np.inf), axis=1)
+        x_max = np.minimum(x_max, np.min(np.where(rows.gap_positive, room / rows.gap, np.inf),
+                                         axis=(1, 2)))
+        x_max = np.minimum(x_max, np.minimum(x_speed[:-1], np.append(x_speed[1:-1], np.inf)))
+        # Backward pass: beta_k, the largest x_k from which x_{k+1} <= beta_{k+1} is
+        # reachable, is min(x_max_k, min_i(gain_i beta_{k+1} + offset_i)): rows with
+        # slope + h > 0 bound it through the deceleration they allow, rows with
+        # slope + h < 0 (a deceleration that would reverse the motion) bound it flat.
+        offset = np.where(rows.rising, bound / rows.slope_h, np.inf)
+        flat = np.min(np.where(rows.falling, bound / -rows.slope_h, np.inf), axis=1)
     x_max = np.minimum(x_max, flat)
-    # Both passes are sequential: plain floats with the six rows written out,
-    # since numpy's per-call cost on six numbers would be most of the plan time.
-    beta = [0.0] * (n_seg + 1)
+    return _passes(x_max, rows.gain, offset, bound, rows.slope, rows.h, x_start)
+
+
+def _passes(x_max, gain, offset, bound, slope, h, x_start):
+    """The backward and forward passes over the segments: x (K+1,) and u (K,).
+
+    Both are sequential. Along most of a path they run on a known curve (the
+    backward pass on x_max, the forward pass on beta): one step from that curve
+    is computed for every node at once, and the loop in plain floats takes it
+    where the pass is on the curve and works a step out only where it is not.
+    """
+    beta = _backward(x_max, gain, offset)
+    x = np.array(_forward(beta, bound, slope, h, x_start))
+    return x, np.diff(x) * h
+
+
+def _lowest(first, values):
+    """Per row, ``min(first, *values)`` as the builtin takes it (a NaN value is skipped)."""
+    lowest = first
+    for value in values:
+        lowest = np.where(value < lowest, value, lowest)
+    return lowest
+
+
+def _backward(x_max, gain, offset):
+    """beta (K+1,), a list: ``beta_K = 0``, ``beta_k = max(0, min(x_max_k, g_k beta_{k+1} + o_k))``.
+
+    The min is over the six rows ``g_ik beta_{k+1} + o_ik``.
+    """
+    on_curve = np.where(x_max > 0.0, x_max, 0.0)
+    after = np.append(on_curve[1:], 0.0)                 # beta_{k+1} on the curve (0 at the end)
+    step = _lowest(x_max, (gain * after[:, None] + offset).T)
+    from_curve = np.where(step > 0.0, step, 0.0).tolist()
+    after = after.tolist()
+    beta = [0.0] * (len(from_curve) + 1)
     nxt = 0.0
-    for k, m, g0, g1, g2, g3, g4, g5, o0, o1, o2, o3, o4, o5 in zip(
-            range(n_seg - 1, -1, -1), x_max[::-1].tolist(), *gain[::-1].T.tolist(),
-            *offset[::-1].T.tolist(), strict=True):
-        nxt = max(0.0, min(m, g0 * nxt + o0, g1 * nxt + o1, g2 * nxt + o2, g3 * nxt + o3,
-                           g4 * nxt + o4, g5 * nxt + o5))
+    rows = None
+    for k in range(len(from_curve) - 1, -1, -1):
+        if nxt == after[k]:
+            nxt = from_curve[k]
+        else:
+            if rows is None:
+                rows = np.column_stack([x_max, gain, offset])
+            m, g0, g1, g2, g3, g4, g5, o0, o1, o2, o3, o4, o5 = rows[k].tolist()
+            nxt = min(m, g0 * nxt + o0, g1 * nxt + o1, g2 * nxt + o2, g3 * nxt + o3,
+                      g4 * nxt + o4, g5 * nxt + o5)
+            nxt = nxt if nxt > 0.0 else 0.0
         beta[k] = nxt
-    # Forward pass: as much acceleration as the rows allow, never above beta.
+    return beta
+
+
+def _forward(beta, bound, slope, h, x_start):
+    """x (K+1,), a list: as much acceleration as the rows allow, never above beta.
+
+    ``x_{k+1} = min(max(x_k + min_i(bound_ik + slope_ik x_k) / h_k, 0), beta_{k+1})``.
+    """
+    on_curve = np.array(beta[:-1])
+    top = np.array(beta[1:])
+    upper = _lowest((bound[:, 0] + slope[:, 0] * on_curve),
+                    (bound[:, 1:] + slope[:, 1:] * on_curve[:, None]).T)
+    step = on_curve + upper / h
+    step = np.where(step < 0.0, 0.0, step)
+    from_curve = np.where(top < step, top, step).tolist()
     xk = min(x_start, beta[0])
     x = [xk]
-    for hk, top, b0, b1, b2, b3, b4, b5, d0, d1, d2, d3, d4, d5 in zip(
-            h[:, 0].tolist(), beta[1:], *bound.T.tolist(), *slope.T.tolist(), strict=True):
-        upper = min(b0 + d0 * xk, b1 + d1 * xk, b2 + d2 * xk, b3 + d3 * xk, b4 + d4 * xk,
-                    b5 + d5 * xk)
-        xk = min(max(xk + upper / hk, 0.0), top)
+    rows = None
+    for k, (on_k, top_k) in enumerate(zip(beta[:-1], beta[1:], strict=True)):
+        if xk == on_k:
+            xk = from_curve[k]
+        else:
+            if rows is None:
+                rows = np.column_stack([h, bound, slope])
+            hk, b0, b1, b2, b3, b4, b5, d0, d1, d2, d3, d4, d5 = rows[k].tolist()
+            upper = min(b0 + d0 * xk, b1 + d1 * xk, b2 + d2 * xk, b3 + d3 * xk, b4 + d4 * xk,
+                        b5 + d5 * xk)
+            xk = min(max(xk + upper / hk, 0.0), top_k)
         x.append(xk)
-    x = np.array(x)
-    return x, np.diff(x) * h[:, 0]
+    return x

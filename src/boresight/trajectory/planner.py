@@ -224,7 +224,7 @@ def _initial_scaling(path, profile, limits, duration, v_start):
         in_blend = np.r_[True, scaling.t_nodes[:-1] <= blend_s]
         reserve = (np.where(in_blend[:, None], np.abs(v_blend), 0.0),
                    np.where(in_blend[:-1, None], 4.0 * np.abs(v_blend) / blend_s, 0.0))
-        return PhasePlane.plan(path, limits, x_start, reserve=reserve)
+        return scaling.reserving(reserve)
     if duration is None:
         duration = _minimum_jerk_duration(angle, limits)
     if profile == "minimum_jerk":
