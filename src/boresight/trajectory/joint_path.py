@@ -48,6 +48,10 @@ through joint space instead of along the SLERP."""
 _COARSE_NODES = 65
 _FINE_SEGMENTS = 160
 _JOINT_SPACE_SEGMENTS = 48
+_S_COARSE = np.linspace(0.0, 1.0, _COARSE_NODES)
+_S_JOINT_SPACE = np.linspace(0.0, 1.0, _JOINT_SPACE_SEGMENTS + 1)
+_S_COARSE.setflags(write=False)
+_S_JOINT_SPACE.setflags(write=False)
 #: Orientations closer than this, rad, are the same (no SLERP between them).
 _SAME_TOL_RAD = 1e-12
 PATH_TOL_RAD = 1e-6
@@ -134,7 +138,7 @@ class PathScaling:
     A subclass has ``path`` (the :class:`JointPath`), ``duration_s``,
     ``locate(t, seg)`` (segment, ``sigma``, ``ds/dt``, ``d2s/dt2`` at times ``t``)
     and ``check_times()`` (times spread over every segment, with their segments
-    or None).
+    or None; any shapes ``locate`` broadcasts).
     """
 
     def state(self, t, order, seg=None):
@@ -161,7 +165,7 @@ class PathScaling:
         Computed once: a move checks its path at these times whatever it adds.
         """
         t, seg = self.check_times()
-        return (t, *self.state(t, 2, seg))
+        return (t.reshape(-1), *(part.reshape(-1, 2) for part in self.state(t, 2, seg)))
 
 
 def slerp_turn(start, goal) -> tuple[np.ndarray, float]:
@@ -252,7 +256,7 @@ def slerp_path(pantilt: PanTilt, start, goal) -> JointPath | None:
         angle = (s * theta)[:, None]
         return along_w + rest_w * np.cos(angle) + across_w * np.sin(angle)
 
-    s_coarse = np.linspace(0.0, 1.0, _COARSE_NODES)
+    s_coarse = _S_COARSE
     coarse = continuous_angles(pantilt, directions(s_coarse), start)
     # Put the fine nodes where the joints move fast (near the zenith, the pan).
     weight = theta * np.diff(s_coarse) + np.linalg.norm(np.diff(coarse, axis=0), axis=1)
@@ -289,7 +293,7 @@ def _zenith_clearance(q) -> float:
 
 def joint_space_path(pantilt: PanTilt, start, goal) -> JointPath:
     """The straight joint-space path from ``start`` to ``goal``, with its boresight rate."""
-    s_nodes = np.linspace(0.0, 1.0, _JOINT_SPACE_SEGMENTS + 1)
+    s_nodes = _S_JOINT_SPACE
     q = start + s_nodes[:, None] * (goal - start)
     q[-1] = goal
     quats = quat_mount_from_boresight(q[:, 0], q[:, 1])

@@ -128,21 +128,21 @@ class PhasePlane(PathScaling):
         """Segment, ``sigma`` in it, ``ds/dt`` and ``d2s/dt2`` at times ``t`` (clipped).
 
         ``seg`` (optional) gives the segment of each time (the end of a segment
-        is its own, not the next one's); -1 entries are looked up.
+        is its own, not the next one's).
         """
         t = np.clip(t, 0.0, self.duration_s)
-        found = np.clip(np.searchsorted(self.t_nodes, t, side="right") - 1, 0, len(self.u) - 1)
-        seg = found if seg is None else np.where(seg < 0, found, seg)
+        if seg is None:
+            seg = np.clip(np.searchsorted(self.t_nodes, t, side="right") - 1, 0, len(self.u) - 1)
         tau = t - self.t_nodes[seg]
         u = self.u[seg]
         sigma = (self.sdot0[seg] + 0.5 * u * tau) * tau * self.inv_delta[seg]
         return seg, sigma, self.sdot0[seg] + u * tau, u
 
     def check_times(self):
-        """Times spread over every segment, with the segment of each: (M,), (M,)."""
-        seg = np.repeat(np.arange(len(self.u)), len(_CHECK_FRACTIONS))
+        """Times spread over every segment (K, 6), with the segment of each row (K, 1)."""
         dt = np.diff(self.t_nodes)
-        return self.t_nodes[seg] + np.tile(_CHECK_FRACTIONS, len(self.u)) * dt[seg], seg
+        return (self.t_nodes[:-1, None] + _CHECK_FRACTIONS * dt[:, None],
+                np.arange(len(self.u))[:, None])
 
 
 class BoundRows:

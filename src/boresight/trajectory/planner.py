@@ -296,9 +296,10 @@ def _checked_move(start, goal, profile, scaled, limits, v_start, box, fastest_s)
 def _within(move: Move, box) -> bool:
     """True if the move's checked points stay within the joint angle limits (or its ends)."""
     q = move.checked[1]
-    return all(bool(np.all((q[:, i] >= min(lo, move.start_rad[i]) - PATH_TOL_RAD)
-                           & (q[:, i] <= max(hi, move.start_rad[i]) + PATH_TOL_RAD)))
-               for i, (lo, hi) in enumerate(box))
+    (pan_lo, pan_hi), (tilt_lo, tilt_hi) = box
+    lo = np.minimum((pan_lo, tilt_lo), move.start_rad) - PATH_TOL_RAD
+    hi = np.maximum((pan_hi, tilt_hi), move.start_rad) + PATH_TOL_RAD
+    return bool(np.all((q >= lo) & (q <= hi)))
 
 
 def _fitted(start, goal, profile, scaling, limits, v_start, attempts, move=False):
@@ -317,8 +318,9 @@ def _fitted(start, goal, profile, scaling, limits, v_start, attempts, move=False
         candidate = Move(start, goal, profile, scaling, v_start,
                          blend=Blend(v_blend, blend_s) if blend_s > 0.0 else None)
         times, _, vel, acc = candidate.checked
-        ratios = np.maximum(np.max(np.abs(vel) / speed_cap, axis=-1),
-                            np.sqrt(np.max(np.abs(acc) / accel_cap, axis=-1)))
+        speed_ratio, accel_ratio = np.abs(vel) / speed_cap, np.abs(acc) / accel_cap
+        ratios = np.maximum(np.maximum(speed_ratio[:, 0], speed_ratio[:, 1]),
+                            np.sqrt(np.maximum(accel_ratio[:, 0], accel_ratio[:, 1])))
         ratio = float(np.max(ratios))
         if ratio <= 1.0 + _RATIO_TOL:
             return candidate

@@ -26,6 +26,12 @@ PROFILES = ("trapezoid", "minimum_jerk")
 MINIMUM_JERK_PEAK_SPEED = 15.0 / 8.0
 MINIMUM_JERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)
 
+#: Where a shaped scaling is checked: at fractions of each path segment (found
+#: in time on a dense table of the shape) and evenly in time.
+_TAU_DENSE = np.linspace(0.0, 1.0, 4097)
+_SEGMENT_FRACTIONS = np.linspace(0.0, 1.0, 5)
+_TAU_EVEN = np.linspace(0.0, 1.0, 1025)
+
 
 def minimum_jerk(tau):
     """The minimum-jerk time scaling ``10 tau^3 - 15 tau^4 + 6 tau^5``.
@@ -183,10 +189,8 @@ class ShapedScaling(PathScaling):
 
     def check_times(self):
         """Times spread over every path segment and over the duration, and None (no segments)."""
-        tau_dense = np.linspace(0.0, 1.0, 4097)
-        s_dense = self.shape(tau_dense)[0]
+        s_dense = self.shape(_TAU_DENSE)[0]
         nodes = self.path.s_nodes
-        s_pts = (nodes[:-1, None] + np.linspace(0.0, 1.0, 5)[None, :] * np.diff(nodes)[:, None])
-        tau = np.concatenate([np.interp(s_pts.ravel(), s_dense, tau_dense),
-                              np.linspace(0.0, 1.0, 1025)])
+        s_pts = nodes[:-1, None] + _SEGMENT_FRACTIONS[None, :] * np.diff(nodes)[:, None]
+        tau = np.concatenate([np.interp(s_pts.ravel(), s_dense, _TAU_DENSE), _TAU_EVEN])
         return np.sort(tau) * self.duration_s, None
