@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 
@@ -13,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from boresight import config, geometry
 from boresight.errors import GeometryError, UnreachableTarget
-from boresight.kinematics import PanTilt
+from boresight.kinematics import PanTilt, quat_mount_from_boresight
 from boresight.unit import pantilt_from_settings
 
 PROPERTY = settings(max_examples=80, deadline=None)
@@ -207,6 +208,43 @@ def test_solve_is_vectorized_and_matches_the_one_target_path():
                                    batch[index], atol=1e-12)
     residual, along = ray_residual_m(pantilt, batch, targets)
     assert residual.max() < 1e-9 and along.min() > 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(tilt_axis=st.lists(st.floats(-0.1, 0.1), min_size=3, max_size=3),
+       boresight=st.lists(st.floats(-0.1, 0.1), min_size=3, max_size=3),
+       seed=st.integers(0, 2**16))
+def test_batch_and_one_target_agree_where_branches_behind_are_left_out(tilt_axis, boresight,
+                                                                       seed):
+    """Tilt limits inside +-90 deg: a branch whose tilt is beyond 90 deg for a whole
+    block is not computed, for one target where it is beyond for that target.
+    Targets near the unit (where the offsets turn branches round) and far, mixed."""
+    pantilt = unit(tilt_axis=tilt_axis, boresight=boresight, world_from_mount=MOUNT)
+    rng = np.random.default_rng(seed)
+    targets = MOUNT[:3, 3] + rng.normal(size=(40, 3)) * np.where(rng.random((40, 1)) < 0.5,
+                                                                   0.15, 5.0)
+    near = rng.uniform(-1.0, 1.0, size=(40, 2))
+    one = {}
+    for index, (target, near_one) in enumerate(zip(targets, near, strict=True)):
+        with contextlib.suppress(UnreachableTarget):
+            one[index] = pantilt.solve(target, near=near_one)
+    reachable = sorted(one)
+    np.testing.assert_allclose(pantilt.solve(targets[reachable], near=near[reachable]),
+                               [one[index] for index in reachable], atol=1e-12)
+    for index in set(range(len(targets))) - set(one):
+        rows = reachable + [index]
+        with pytest.raises(UnreachableTarget, match=rf"^target\[{len(reachable)}\] "):
+            pantilt.solve(targets[rows], near=near[rows])
+
+
+def test_quat_mount_from_boresight_is_the_forward_rotation():
+    pan, tilt = np.random.default_rng(4).uniform(-7.0, 7.0, size=(2, 50))
+    quat = quat_mount_from_boresight(pan, tilt)
+    np.testing.assert_allclose(np.linalg.norm(quat, axis=-1), 1.0, atol=1e-15)
+    forward = unit(pan_limits_deg=(-999, 999), tilt_limits_deg=(-999, 999)).forward(pan, tilt)
+    np.testing.assert_allclose(Rotation.from_quat(quat).as_matrix(), forward[:, :3, :3],
+                               atol=1e-15)
+    assert quat_mount_from_boresight(0.3, 0.2).shape == (4,)
 
 
 def test_solve_over_more_targets_than_one_block():

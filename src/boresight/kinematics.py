@@ -64,6 +64,8 @@ class _ArrayOps:
     rint = staticmethod(np.rint)
     minimum = staticmethod(np.minimum)
     maximum = staticmethod(np.maximum)
+    any = staticmethod(np.any)
+    all = staticmethod(np.all)
 
 
 class _ClampOps(_ArrayOps):
@@ -80,6 +82,8 @@ class _ScalarOps:
     atan2 = staticmethod(math.atan2)
     minimum = staticmethod(min)
     maximum = staticmethod(max)
+    any = staticmethod(bool)
+    all = staticmethod(bool)
 
     @staticmethod
     def sqrt(x: float) -> float:
@@ -383,53 +387,85 @@ class PanTilt:
         return ops.minimum(ops.maximum(nearest, first), last), first <= last
 
     def _pan_roots(self, px, py, near_pan, ops, lateral_m):
-        """Both pans whose tilt plane holds the target: ``(pan, q_x)`` each.
+        """Both pans whose tilt plane holds the target: ``(pan_of, q_x)`` each.
 
         ``px, py``: the target in the mount frame; ``q_x`` is its x in the pan
-        frame (NaN where the target is inside the lateral offset ``lateral_m``).
+        frame (NaN where the target is inside the lateral offset ``lateral_m``);
+        ``pan_of()`` computes the pan (an atan2: only for a branch still wanted).
         """
         r2 = px * px + py * py
-        g = ops.sqrt(r2 - lateral_m * lateral_m)
+        g = ops.sqrt(r2 - lateral_m * lateral_m if lateral_m else r2)
         if lateral_m == 0.0:
             # On the pan axis every pan is a solution: take the preferred one.
             on_axis = r2 == 0.0
             pan_on_axis = ops.minimum(ops.maximum(near_pan, self.pan_limits[0]),
                                       self.pan_limits[1])
-        for sign in (1.0, -1.0):
-            q_x = sign * g
+        for front in (True, False):
+            q_x = g if front else -g
             if lateral_m == 0.0:
                 # Why a special case: the general products cost a fifth of the batch time.
-                yield ops.where(on_axis, pan_on_axis, ops.atan2(sign * py, sign * px)), q_x
+                def pan_of(front=front):
+                    pan = ops.atan2(py, px) if front else ops.atan2(-py, -px)
+                    return ops.where(on_axis, pan_on_axis, pan) if ops.any(on_axis) else pan
             else:
-                yield ops.atan2(py * q_x - px * lateral_m, px * q_x + py * lateral_m), q_x
+                def pan_of(q_x=q_x):
+                    return ops.atan2(py * q_x - px * lateral_m, px * q_x + py * lateral_m)
+            yield pan_of, q_x
 
     @staticmethod
-    def _tilt_roots(w_x, w_z, ops, b):
-        """Tilts whose ray passes through ``(w_x, w_z)`` (the target in the tilt
-        plane, from the tilt axis): ``(tilt, range_m)`` each, NaN where none."""
+    def _tilt_arguments(w_x, w_z, ops, b):
+        """The tilts whose ray passes through ``(w_x, w_z)`` (the target in the tilt
+        plane, from the tilt axis) as ``tilt = atan2(y, x)``: ``(y, x, range_m)``
+        each, NaN where none."""
         h = ops.sqrt(w_x * w_x + w_z * w_z - b[2] * b[2])
         # The root -h has range -h - b_x, positive only if the boresight sits
         # behind the tilt axis (b_x < 0).
         for h_root in ((h,) if b[0] >= 0.0 else (h, -h)):
-            yield ops.atan2(w_z * h_root - w_x * b[2], w_x * h_root + w_z * b[2]), h_root - b[0]
+            yield w_z * h_root - w_x * b[2], w_x * h_root + w_z * b[2], h_root - b[0]
 
-    def _branches(self, px, py, pz, near_pan, ops, offsets):
+    @staticmethod
+    def _tilt_roots(w_x, w_z, ops, b):
+        """Tilts whose ray passes through ``(w_x, w_z)``: ``(tilt, range_m)`` each."""
+        for y, x, range_m in PanTilt._tilt_arguments(w_x, w_z, ops, b):
+            yield ops.atan2(y, x), range_m
+
+    @cached_property
+    def _tilt_in_front(self) -> bool:
+        """True if the tilt limits lie inside (-pi/2, pi/2) (with room for rounding):
+        then no tilt of ``atan2(y, x < 0)``, at least pi/2 from 0, is inside them."""
+        lo, hi = self.tilt_limits
+        return -0.5 * math.pi + 1e-9 < lo and hi < 0.5 * math.pi - 1e-9
+
+    def _branches(self, px, py, pz, near_pan, ops, offsets, in_tilt_limits=False):
         """Every exact solution branch: ``(pan, tilt, range_m)``, NaN where none exists.
 
         ``px, py, pz``: the target in the mount frame; see the module docstring.
+        ``in_tilt_limits``: leave out a branch whose tilt is beyond pi/2 for every
+        target, when that puts it outside the tilt limits (:attr:`_tilt_in_front`).
         """
         a, b = offsets
         w_z = pz - a[2]
-        for pan, q_x in self._pan_roots(px, py, near_pan, ops, a[1] + b[1]):
-            for tilt, range_m in self._tilt_roots(q_x - a[0], w_z, ops, b):
-                yield pan, tilt, range_m
+        skip_behind = in_tilt_limits and self._tilt_in_front
+        for pan_of, q_x in self._pan_roots(px, py, near_pan, ops, a[1] + b[1]):
+            w_x = q_x - a[0] if a[0] else q_x
+            if skip_behind and b[0] >= 0.0 and ops.all(w_x < -2.0 * abs(b[2])):
+                # Then |w_x| h > 2 |w_z b_z| and atan2's x, w_x h + w_z b_z, is < 0 (or NaN)
+                # with room for rounding: the branch is behind (the common flipped one).
+                continue
+            pan = None
+            for y, x, range_m in self._tilt_arguments(w_x, w_z, ops, b):
+                if skip_behind and ops.all(x < 0.0):
+                    continue
+                if pan is None:
+                    pan = pan_of()
+                yield pan, ops.atan2(y, x), range_m
 
     def _solve_kernel(self, px, py, pz, near_pan, near_tilt, ops, offsets):
         """The branch inside the limits nearest ``near``: (pan, tilt), NaN where none."""
         best_pan = best_tilt = math.nan
         best_cost = math.inf
         pan_wraps, tilt_wraps = self._wraps
-        for pan, tilt, range_m in self._branches(px, py, pz, near_pan, ops, offsets):
+        for pan, tilt, range_m in self._branches(px, py, pz, near_pan, ops, offsets, True):
             pan, pan_ok = self._into_limits(pan, self.pan_limits, pan_wraps, near_pan, ops)
             tilt, tilt_ok = self._into_limits(tilt, self.tilt_limits, tilt_wraps, near_tilt, ops)
             d_pan = pan - near_pan
@@ -453,11 +489,31 @@ class PanTilt:
                 r[6] * x + r[7] * y + r[8] * z)
 
     def _solve_one(self, target: np.ndarray, near) -> tuple[float, float]:
-        """One target in plain floats: numpy's per-call cost would dominate."""
+        """One target (3,) in plain floats, near (2,) or None: numpy's per-call cost
+        would dominate. (pan, tilt), NaN where none."""
         _, _, a, b = self._scalar_constants
         x, y, z = self._components_in_mount(*target.tolist())
         near_pan, near_tilt = (0.0, 0.0) if near is None else near.tolist()
         return self._solve_kernel(x, y, z, near_pan, near_tilt, _ScalarOps, (a, b))
+
+    def _solve_reachable_one(self, target, near) -> np.ndarray | None:
+        """:meth:`solve` of one finite target (and ``near``) that is reachable, else None.
+
+        The common call (one target, every tick) without the checks and the
+        arrays a batch needs; None sends anything else down the general path.
+        """
+        target = np.asarray(target, dtype=float)
+        if target.shape != (3,):
+            return None
+        if near is not None:
+            near = np.asarray(near, dtype=float)
+            if near.shape != (2,) or not (math.isfinite(near[0]) and math.isfinite(near[1])):
+                return None
+        x, y, z = target.tolist()
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return None
+        pan, tilt = self._solve_one(target, near)
+        return None if math.isnan(pan) else np.array((pan, tilt))
 
     def _solve_batch(self, target_in_world: np.ndarray, near_pan, near_tilt) -> np.ndarray:
         """Solve (N, 3) world targets block by block; (N, 2), NaN where none.
@@ -515,6 +571,10 @@ class PanTilt:
         GeometryError
             A non-finite target or ``near``.
         """
+        if not clamp:
+            reachable = self._solve_reachable_one(target, near)
+            if reachable is not None:
+                return reachable
         target = geometry.as_finite_array(target, "target", 3)
         near_arr = None if near is None else geometry.as_finite_array(near, "near", 2)
         if target.shape == (3,) and (near_arr is None or near_arr.shape == (2,)):
@@ -554,8 +614,8 @@ class PanTilt:
         _, _, a, b = self._scalar_constants
         pan_wraps, tilt_wraps = self._wraps
         candidates = []
-        for pan, _ in self._pan_roots(px, py, near[:, 0], _ClampOps, a[1] + b[1]):
-            pan = self._clamp_angle(pan, self.pan_limits, pan_wraps, near[:, 0])
+        for pan_of, _ in self._pan_roots(px, py, near[:, 0], _ClampOps, a[1] + b[1]):
+            pan = self._clamp_angle(pan_of(), self.pan_limits, pan_wraps, near[:, 0])
             # The ray lies in the pan frame's plane y = a_y + b_y: for this pan the
             # tilt through the target's projection on that plane points (nearly) best.
             w_x = np.cos(pan) * px + np.sin(pan) * py - a[0]
