@@ -1,21 +1,24 @@
 """Benchmark the geometry core against baselines measured in the same run.
 
-Three side-by-side comparisons (issue 2, "Done when"):
+Each figure is printed against its target (issues 2 and 12), with the load
+average of the machine before and after (it is shared: ratios to a baseline
+timed in the same run are what carry over):
 
 1. ``PanTilt.solve`` over 10^6 targets (the default unit: offsets, limits,
    both branches) against a bare numpy ``arctan2``/``hypot`` pan/tilt kernel on
-   the same arrays (the floor: no offsets, no limits). Target: <= 3x.
+   the same arrays (the floor: no offsets, no limits). Target: <= 2x.
 2. ``PanTilt.solve`` of one target against scipy's
-   ``Rotation.align_vectors`` + ``as_euler`` for one target. Target: <= 0.2x.
+   ``Rotation.align_vectors`` + ``as_euler`` for one target. Target: <= 0.1x.
 3. ``geometry.slerp`` of 10^6 samples against ``scipy.spatial.transform.Slerp``
    (the call; both build their interpolator outside the timing). Target: <= 0.2x.
 
 A fourth line times the batch solve on a general unit (tilted mount, lateral
 offset, pan limits over a full turn), for information. The last lines time
-``trajectory.plan_move`` on the default unit and its config's limits (random
-moves from rest, and retargets halfway through them with the velocity there),
-as the p50 and p99 of single plans against one tick of the controller's rate:
-the budget a plan must fit in to be made within a tick (target p50 <= 0.2 tick).
+``trajectory.plan_move`` on the default unit and its config's limits: random
+moves from rest (for information), and retargets halfway through them with the
+velocity there. Targets for a retarget: p50 <= 2 ms, p99 <= 5 ms (a fifth and
+a half of a 100 Hz tick), over the moves, each move's time the best of its
+repeats; the p99 over every single plan is printed beside it.
 
 Every figure is the best of several repeats (the machine is shared). Run::
 
@@ -25,6 +28,7 @@ Every figure is the best of several repeats (the machine is shared). Run::
 from __future__ import annotations
 
 import argparse
+import os
 import time
 import timeit
 import warnings
@@ -44,17 +48,21 @@ def best_s(function, number: int, repeat: int) -> float:
     return min(timeit.repeat(function, number=number, repeat=repeat)) / number
 
 
-def report(name: str, ours_s: float, baseline_s: float, baseline: str, target: float,
+def report(name: str, ours_s: float, baseline_s: float, baseline: str, target: float | None,
            unit: str = "ms") -> bool:
+    """Print one figure against its baseline and target (None: for information)."""
     scale = {"ms": 1e3, "us": 1e6}[unit]
     ratio = ours_s / baseline_s
-    met = ratio <= target
+    met = target is None or ratio <= target
+    verdict = ("for information" if target is None
+               else f"target <= {target:g}: {'met' if met else 'NOT met'}")
     print(f"{name:<34} {ours_s * scale:10.3f} {unit}   {baseline:<30} {baseline_s * scale:10.3f} "
-          f"{unit}   ratio {ratio:6.3f}  (target <= {target:g}: {'met' if met else 'NOT met'})")
+          f"{unit}   ratio {ratio:6.3f}  ({verdict})")
     return met
 
 
-def bench_batch(pantilt: PanTilt, rng: np.random.Generator, repeat: int, name: str) -> bool:
+def bench_batch(pantilt: PanTilt, rng: np.random.Generator, repeat: int, name: str,
+                target: float | None = 2.0) -> bool:
     targets = np.column_stack((rng.uniform(3.0, 10.0, BATCH), rng.uniform(-5.0, 5.0, BATCH),
                                rng.uniform(-1.0, 2.0, BATCH)))
     x, y, z = targets[:, 0], targets[:, 1], targets[:, 2]
@@ -69,7 +77,7 @@ def bench_batch(pantilt: PanTilt, rng: np.random.Generator, repeat: int, name: s
     print(f"batch solve, {name}: {BATCH} targets, max ray-to-target distance {residual_m:.2e} m")
     return report(f"PanTilt.solve, 10^6, {name}", best_s(lambda: pantilt.solve(targets), 1,
                                                          repeat),
-                  best_s(kernel, 1, repeat), "numpy arctan2/hypot kernel", 3.0)
+                  best_s(kernel, 1, repeat), "numpy arctan2/hypot kernel", target)
 
 
 def bench_single(pantilt: PanTilt, repeat: int) -> bool:
@@ -84,7 +92,7 @@ def bench_single(pantilt: PanTilt, repeat: int) -> bool:
         return rotation.as_euler("ZYX")
 
     return report("PanTilt.solve, one target", best_s(lambda: pantilt.solve(target), 2000, repeat),
-                  best_s(scipy_solve, 2000, repeat), "scipy align_vectors+as_euler", 0.2, "us")
+                  best_s(scipy_solve, 2000, repeat), "scipy align_vectors+as_euler", 0.1, "us")
 
 
 def bench_slerp(rng: np.random.Generator, repeat: int) -> bool:
@@ -100,7 +108,8 @@ def bench_slerp(rng: np.random.Generator, repeat: int) -> bool:
                   best_s(lambda: interpolator(t), 1, repeat), "scipy Slerp", 0.2)
 
 
-def bench_plan(settings: config.Settings, rng: np.random.Generator, count: int = 60) -> None:
+def bench_plan(settings: config.Settings, rng: np.random.Generator, repeat: int,
+               count: int = 60) -> bool:
     pantilt = pantilt_from_settings(settings)
     limits = dict(joint_speed_rad_s=[j.max_speed_rad_s for j in settings.joints],
                   joint_accel_rad_s2=[j.max_accel_rad_s2 for j in settings.joints],
@@ -116,19 +125,31 @@ def bench_plan(settings: config.Settings, rng: np.random.Generator, count: int =
         half_s = move.duration_s / 2
         retargets.append((move.sample(half_s), goal2, move.velocity(half_s)))
     tick_s = 1.0 / settings.controller.rate_hz
+    met = True
     for name, cases in (("from rest", from_rest), ("retarget", retargets)):
-        times_s = []
-        for _ in range(3):
-            for start, goal, velocity in cases:
+        times_s = np.empty((repeat, len(cases)))
+        for round_ in range(repeat):      # rounds over all moves: a slow spell hits one round
+            for index, (start, goal, velocity) in enumerate(cases):
                 began = time.perf_counter()
                 trajectory.plan_move(pantilt, start, goal, **limits,
                                      start_velocity_rad_s=velocity)
-                times_s.append(time.perf_counter() - began)
-        p50_s, p99_s = np.percentile(times_s, [50, 99])
-        print(f"plan_move, {name:<9} p50 {p50_s * 1e3:6.2f} ms  p99 {p99_s * 1e3:6.2f} ms   "
-              f"one tick at {settings.controller.rate_hz:g} Hz {tick_s * 1e3:.1f} ms   "
-              f"ratio p50 {p50_s / tick_s:5.3f}  (target <= 0.2: "
-              f"{'met' if p50_s <= 0.2 * tick_s else 'NOT met'})")
+                times_s[round_, index] = time.perf_counter() - began
+        p50_s, p99_s = np.percentile(np.min(times_s, axis=0), [50, 99])
+        every_p99_s = np.percentile(times_s, 99)
+        line = (f"plan_move, {name:<9} p50 {p50_s * 1e3:5.2f} ms  p99 {p99_s * 1e3:5.2f} ms"
+                f" (every plan: p99 {every_p99_s * 1e3:5.2f} ms)   p50 {p50_s / tick_s:5.3f}"
+                f" of a tick at {settings.controller.rate_hz:g} Hz")
+        if name == "retarget":
+            ok = p50_s <= 2e-3 and p99_s <= 5e-3
+            met = met and ok
+            line += f"  (target p50 <= 2 ms, p99 <= 5 ms: {'met' if ok else 'NOT met'})"
+        print(line)
+    return met
+
+
+def load_average() -> str:
+    return "load average " + " ".join(f"{value:.2f}" for value in os.getloadavg()) + \
+        f" on {os.cpu_count()} cores"
 
 
 def main() -> int:
@@ -145,11 +166,14 @@ def main() -> int:
                                                  [1.0, 2.0, 0.3]),
         tilt_axis_in_pan=np.array([0.01, 0.02, 0.05]), boresight_in_tilt=np.array([0.03, 0, 0.02]),
         pan_limits=(-7.0, 7.0), tilt_limits=(-1.5, 1.5))
+    print(f"before: {load_average()}")
     results = (bench_batch(pantilt, rng, args.repeat, "default unit"),
                bench_single(pantilt, args.repeat), bench_slerp(rng, args.repeat))
-    bench_batch(general, rng, args.repeat, "general unit")
-    bench_plan(settings, rng)
-    print(f"{sum(results)}/{len(results)} solve/slerp targets met (the general-unit line is extra)")
+    bench_batch(general, rng, args.repeat, "general unit", target=None)
+    results += (bench_plan(settings, rng, args.repeat),)
+    print(f"after: {load_average()}")
+    print(f"{sum(results)}/{len(results)} targets met (the general-unit and from-rest lines are"
+          f" for information)")
     return 0
 
 

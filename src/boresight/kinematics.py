@@ -51,6 +51,9 @@ SOLVE_BLOCK = 16384
 #: Clamped candidates whose pointing errors differ by less than this, rad, tie.
 CLAMP_TIE_RAD = 1e-12
 _JOINTS = ("pan", "tilt")
+#: ``near`` (and the joint limits) smaller than this, rad, cannot overflow a branch's
+#: cost (its squared distance from ``near``).
+_NEAR_BOUND = 1e150
 
 
 class _ArrayOps:
@@ -66,6 +69,10 @@ class _ArrayOps:
     maximum = staticmethod(np.maximum)
     any = staticmethod(np.any)
     all = staticmethod(np.all)
+
+    @staticmethod
+    def peak(x) -> float:
+        return float(np.max(np.abs(x)))
 
 
 class _ClampOps(_ArrayOps):
@@ -84,6 +91,7 @@ class _ScalarOps:
     maximum = staticmethod(max)
     any = staticmethod(bool)
     all = staticmethod(bool)
+    peak = staticmethod(abs)
 
     @staticmethod
     def sqrt(x: float) -> float:
@@ -430,6 +438,11 @@ class PanTilt:
             yield ops.atan2(y, x), range_m
 
     @cached_property
+    def _small_limits(self) -> bool:
+        """True if every joint limit is below :data:`_NEAR_BOUND` in size."""
+        return max(map(abs, self.pan_limits + self.tilt_limits)) < _NEAR_BOUND
+
+    @cached_property
     def _tilt_in_front(self) -> bool:
         """True if the tilt limits lie inside (-pi/2, pi/2) (with room for rounding):
         then no tilt of ``atan2(y, x < 0)``, at least pi/2 from 0, is inside them."""
@@ -454,27 +467,34 @@ class PanTilt:
                 continue
             pan = None
             for y, x, range_m in self._tilt_arguments(w_x, w_z, ops, b):
-                if skip_behind and ops.all(x < 0.0):
-                    continue
                 if pan is None:
                     pan = pan_of()
                 yield pan, ops.atan2(y, x), range_m
 
     def _solve_kernel(self, px, py, pz, near_pan, near_tilt, ops, offsets):
         """The branch inside the limits nearest ``near``: (pan, tilt), NaN where none."""
-        best_pan = best_tilt = math.nan
-        best_cost = math.inf
         pan_wraps, tilt_wraps = self._wraps
+        candidates = []
         for pan, tilt, range_m in self._branches(px, py, pz, near_pan, ops, offsets, True):
             pan, pan_ok = self._into_limits(pan, self.pan_limits, pan_wraps, near_pan, ops)
             tilt, tilt_ok = self._into_limits(tilt, self.tilt_limits, tilt_wraps, near_tilt, ops)
-            d_pan = pan - near_pan
-            d_tilt = tilt - near_tilt
-            cost = d_pan * d_pan + d_tilt * d_tilt
-            better = pan_ok & tilt_ok & (range_m > 0.0) & (cost < best_cost)
-            best_pan = ops.where(better, pan, best_pan)
-            best_tilt = ops.where(better, tilt, best_tilt)
-            best_cost = ops.where(better, cost, best_cost)
+            candidates.append((pan, tilt, pan_ok & tilt_ok & (range_m > 0.0)))
+        if (len(candidates) == 1 and self._small_limits
+                and max(ops.peak(near_pan), ops.peak(near_tilt)) < _NEAR_BOUND):
+            # One branch left: the nearest wherever it is valid (its cost cannot overflow).
+            pan, tilt, ok = candidates[0]
+            best_pan, best_tilt = ops.where(ok, pan, math.nan), ops.where(ok, tilt, math.nan)
+        else:
+            best_pan = best_tilt = math.nan
+            best_cost = math.inf
+            for pan, tilt, ok in candidates:
+                d_pan = pan - near_pan
+                d_tilt = tilt - near_tilt
+                cost = d_pan * d_pan + d_tilt * d_tilt
+                better = ok & (cost < best_cost)
+                best_pan = ops.where(better, pan, best_pan)
+                best_tilt = ops.where(better, tilt, best_tilt)
+                best_cost = ops.where(better, cost, best_cost)
         (pan_lo, pan_hi), (tilt_lo, tilt_hi) = self.pan_limits, self.tilt_limits
         return (ops.minimum(ops.maximum(best_pan, pan_lo), pan_hi),
                 ops.minimum(ops.maximum(best_tilt, tilt_lo), tilt_hi))
