@@ -6,7 +6,9 @@ orientation on the way is turned back into (pan, tilt) through its boresight
 direction (:meth:`PanTilt.angles_from_direction`, the branch nearest the
 previous sample), so the path ends exactly at the goal, parallax included. The
 path is computed once, on a grid of the path parameter ``s`` in [0, 1], and
-stored as a C1 piecewise cubic (Hermite) ``q(s)``: :class:`JointPath`.
+stored as a C1 piecewise cubic (Hermite) ``q(s)``: :class:`JointPath`. A time
+scaling ``s(t)`` runs it (:class:`PathScaling`, the base of the fixed-shape and
+the time-optimal scalings).
 
 The boresight's angular speed is the rotation rate of the SLERPed frame,
 ``theta ds/dt`` with ``theta`` the angle between the two orientations; it bounds
@@ -43,6 +45,10 @@ ZENITH_CLEARANCE_RAD = math.radians(2.0)
 """Closest approach of the boresight to the pan axis below which a move goes
 through joint space instead of along the SLERP."""
 
+PATH_TOL_RAD = 1e-6
+"""How far a path's joint angles may miss its start and goal (else they are on
+another branch) or pass the joint limits (rounding), rad."""
+
 #: Where the joint angles are first found (even in s), and how many segments
 #: the path then gets (spread by how fast the joints move).
 _COARSE_NODES = 65
@@ -54,9 +60,6 @@ _S_COARSE.setflags(write=False)
 _S_JOINT_SPACE.setflags(write=False)
 #: Orientations closer than this, rad, are the same (no SLERP between them).
 _SAME_TOL_RAD = 1e-12
-PATH_TOL_RAD = 1e-6
-"""How far a path's joint angles may miss its start and goal (else they are on
-another branch) or pass the joint limits (rounding), rad."""
 
 
 @dataclass(frozen=True)
@@ -118,8 +121,8 @@ class JointPath:
     def evaluate(self, seg, sigma, order):
         """``q``, and up to ``order`` (0-2) derivatives in ``s``, at ``sigma`` of segments ``seg``.
 
-        ``seg`` and ``sigma`` are arrays of one shape (...); returns a list of
-        ``order + 1`` arrays (..., 2).
+        ``seg`` and ``sigma`` are arrays that broadcast to one shape (...); returns
+        a list of ``order + 1`` arrays (..., 2).
         """
         c = self.coef[seg]
         sig = sigma[..., None]

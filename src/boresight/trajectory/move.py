@@ -126,9 +126,8 @@ class Move:
         self.brake = brake
         self.start_velocity_rad_s = v_start
         self._brake_s = 0.0 if brake is None else brake.duration_s
-        self._path_s = 0.0 if scaling is None else scaling.duration_s
-        self.duration_s = max(self._brake_s + self._path_s,
-                              0.0 if blend is None else blend.duration_s)
+        path_s = 0.0 if scaling is None else scaling.duration_s
+        self.duration_s = max(self._brake_s + path_s, 0.0 if blend is None else blend.duration_s)
         path = None if scaling is None else scaling.path
         self.joint_space = bool(path is not None and path.joint_space)
         self.zenith_clearance_rad = math.nan if path is None else path.zenith_clearance_rad
