@@ -216,7 +216,8 @@ def time_optimal(rows: BoundRows, limits: Limits, x_start: float, scale: np.ndar
     boresight_accel = math.inf if limits.boresight_accel is None else limits.boresight_accel
     lim = np.concatenate([accel, accel, np.full((n_seg, 2), boresight_accel)],
                          axis=1) * scale[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # inf is meant where a row has no bound (a joint at rest, a speed no limit reaches).
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         bound = np.where(rows.zero, np.inf, lim / rows.abs_a)
         # Speed limits at the nodes.
         x_speed = np.min(np.where(rows.abs_d1_nodes > 0.0, (speed / rows.abs_d1_nodes) ** 2,
