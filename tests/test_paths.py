@@ -6,8 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from boresight import paths
 from boresight.errors import ConfigError, GeometryError
@@ -101,25 +99,6 @@ def test_read_points_csv_errors_name_the_file_and_line(tmp_path, text, message):
 def test_read_points_csv_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="points file not found"):
         paths.read_points_csv(tmp_path / "nope.csv")
-
-
-@settings(max_examples=40, deadline=None)
-@given(duration_s=st.floats(0.1, 20.0), ramp_fraction=st.floats(0.0, 0.6))
-def test_progress_starts_and_ends_at_rest_and_cruises_at_constant_speed(duration_s,
-                                                                        ramp_fraction):
-    ramp_s = ramp_fraction * duration_s
-    t_s = np.linspace(0.0, duration_s, 2001)
-    u = paths.progress(duration_s, ramp_s, t_s)
-    assert u[0] == 0.0 and u[-1] == pytest.approx(1.0)
-    assert np.all(np.diff(u) >= -1e-12)
-    speed = np.gradient(u, t_s)
-    used_ramp_s = min(ramp_s, duration_s / 2)
-    cruise = (t_s > used_ramp_s + 0.01 * duration_s) & (t_s < duration_s - used_ramp_s
-                                                         - 0.01 * duration_s)
-    if used_ramp_s > 0.02 * duration_s:
-        assert speed[0] < 0.05 * speed.max() and speed[-1] < 0.05 * speed.max()
-    if cruise.any():
-        assert np.allclose(speed[cruise], 1.0 / (duration_s - used_ramp_s), rtol=1e-6)
 
 
 def test_rail_directions_along_the_tangent_and_sideways():

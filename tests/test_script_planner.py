@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from boresight import config
 from boresight.errors import ConfigError, UnreachableTarget
@@ -303,3 +305,22 @@ def test_a_path_past_half_a_turn_keeps_turning_instead_of_wrapping(make_timeline
     assert np.max(np.abs(np.diff(angles, axis=0))) < 0.01
     assert np.degrees(angles[-1, 0]) == pytest.approx(288.0, abs=0.5)
     assert np.all(wide.pointing_error(angles, track.targets_m) < 1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(duration_s=st.floats(0.1, 20.0), ramp_fraction=st.floats(0.0, 0.6))
+def test_a_path_step_starts_and_ends_at_rest_and_cruises_at_constant_speed(duration_s,
+                                                                            ramp_fraction):
+    ramp_s = ramp_fraction * duration_s
+    t_s = np.linspace(0.0, duration_s, 2001)
+    u = planner.arc_fraction(duration_s, ramp_s, t_s)
+    assert u[0] == 0.0 and u[-1] == pytest.approx(1.0)
+    assert np.all(np.diff(u) >= -1e-12)
+    speed = np.gradient(u, t_s)
+    used_ramp_s = min(ramp_s, duration_s / 2)
+    cruise = (t_s > used_ramp_s + 0.01 * duration_s) & (t_s < duration_s - used_ramp_s
+                                                         - 0.01 * duration_s)
+    if used_ramp_s > 0.02 * duration_s:
+        assert speed[0] < 0.05 * speed.max() and speed[-1] < 0.05 * speed.max()
+    if cruise.any():
+        assert np.allclose(speed[cruise], 1.0 / (duration_s - used_ramp_s), rtol=1e-6)

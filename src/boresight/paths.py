@@ -20,7 +20,6 @@ import numpy as np
 
 from boresight import geometry
 from boresight.errors import ConfigError, GeometryError
-from boresight.trajectory import trapezoid
 
 #: How a rail path orients its frames: the names a script's ``frames`` key takes.
 FRAME_METHODS = ("frenet", "rotation_minimizing")
@@ -179,33 +178,6 @@ def read_points_csv(path: str | Path) -> np.ndarray:
     if len(points) < 2:
         raise ConfigError(f"needs at least 2 points, got {len(points)}", str(path))
     return np.array(points, dtype=float)
-
-
-def progress(duration_s: float, ramp_s: float, t_s) -> np.ndarray:
-    """Arc fraction along a path at times ``t_s``: the trapezoid time scaling in seconds.
-
-    The speed rises linearly from rest over ``ramp_s``, stays constant, and falls
-    to rest over the last ``ramp_s``, so the path starts and ends at rest like
-    every other step.
-
-    Parameters
-    ----------
-    duration_s : float
-        Time to traverse the whole path, s (> 0).
-    ramp_s : float
-        Length of each ramp, s (clamped to ``duration_s / 2``; none below
-        1e-9 of the duration).
-    t_s : array_like, shape (...)
-        Times from the start of the path, s (clamped to [0, duration_s]).
-
-    Returns
-    -------
-    ndarray, shape (...)
-        Arc fraction in [0, 1].
-    """
-    ramp_s = min(max(ramp_s, 0.0), duration_s / 2.0)
-    ramp_fraction = ramp_s / duration_s if ramp_s > 1e-9 * duration_s else 0.0
-    return trapezoid(np.asarray(t_s, dtype=float) / duration_s, ramp_fraction)[0]
 
 
 def rail_directions(points_m: np.ndarray, frames: str = "frenet",

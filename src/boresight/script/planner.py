@@ -40,6 +40,7 @@ from boresight.script.schema import (
     Script,
     Step,
 )
+from boresight.trajectory import trapezoid
 
 # Sampled joint speeds and accelerations may exceed a limit by this relative
 # tolerance (rounding of the finite differences) before a path is refused.
@@ -50,6 +51,30 @@ _BRANCH_JUMP_RAD = math.pi / 4
 # A path's tick samples must span this fraction of its curve (chords over arc length).
 _MIN_RESOLVED_FRACTION = 0.5
 _JOINT_NAMES = ("pan", "tilt")
+
+
+def arc_fraction(duration_s: float, ramp_s: float, t_s) -> np.ndarray:
+    """Arc fraction along a path step at times ``t_s``: the trapezoid time scaling
+    with the step's ``ramp_s`` in seconds, so the path starts and ends at rest.
+
+    Parameters
+    ----------
+    duration_s : float
+        Time to traverse the whole path, s (> 0).
+    ramp_s : float
+        Length of each ramp, s (clamped to ``duration_s / 2``; none below
+        1e-9 of the duration).
+    t_s : array_like, shape (...)
+        Times from the start of the path, s (clamped to [0, duration_s]).
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Arc fraction in [0, 1].
+    """
+    ramp_s = min(max(ramp_s, 0.0), duration_s / 2.0)
+    ramp_fraction = ramp_s / duration_s if ramp_s > 1e-9 * duration_s else 0.0
+    return trapezoid(np.asarray(t_s, dtype=float) / duration_s, ramp_fraction)[0]
 
 
 @dataclass(frozen=True)
@@ -349,7 +374,7 @@ class _Planner:
         """Add a path step's segments: the approach to its first sample, then the samples."""
         ticks = max(1, round(step.duration_s * self.rate_hz))
         duration_s = ticks / self.rate_hz
-        u = paths.progress(duration_s, step.ramp_s, np.arange(ticks + 1) / self.rate_hz)
+        u = arc_fraction(duration_s, step.ramp_s, np.arange(ticks + 1) / self.rate_hz)
         points_m = step.curve.at(u)
         self.check_resolved(step, points_m)
         extra: dict[str, np.ndarray] = {}
