@@ -1,16 +1,28 @@
-"""The port: the USB latency timer of an adapter, and the port handler's two hooks
-(how the port is opened, which clock times a reply)."""
+"""The port: the USB latency timer of an adapter, the port handler's two hooks (how
+the port is opened, which clock times a reply), and how it waits for a reply (in the
+kernel: a handful of reads per exchange, not a spin), over the real SDK."""
 
 from __future__ import annotations
 
+import functools
 import logging
+import os
+import pty
+import threading
+import time
+from collections.abc import Callable
 
 import pytest
 import serial
-from serial.urlhandler.protocol_loop import Serial as LoopSerial
+from dynamixel_sdk.port_handler import PortHandler as SdkPortHandler
+from test_dynamixel import make_settings
 
-from boresight import dynamixel
+from boresight import config, dynamixel
+from boresight.codes import Instruction
 from boresight.errors import BusError, BusTimeout
+from boresight.sim import VirtualBus, protocol
+from boresight.sim.inprocess import EMPTY_POLL_S, FakeClock, InProcessBus
+from boresight.unit import driver_from_settings
 
 
 def test_latency_warning_once_for_a_slow_ftdi_adapter(tmp_path, caplog):
@@ -27,43 +39,127 @@ def test_latency_warning_once_for_a_slow_ftdi_adapter(tmp_path, caplog):
     assert "latency timer is 16 ms" in caplog.text and "echo 1 | sudo tee" in caplog.text
 
 
-class SilentLine(LoopSerial):
-    """pyserial's loop:// with the echo cut: a bus where nobody answers."""
+def counted_reads(port: dynamixel.PortHandler, read: Callable[[int], bytes] | None = None
+                  ) -> list[float]:
+    """Make ``port`` count its reads (through ``read``, default its own ``readPort``):
+    the list gets, per call, the allowance of the packet being waited for, ms."""
+    allowances: list[float] = []
+    read = read or port.readPort
 
-    def write(self, data):
-        return len(data)
+    def counted(length: int) -> bytes:
+        allowances.append(port.packet_timeout)
+        return read(length)
+
+    port.readPort = counted
+    return allowances
 
 
-class FakeClock:
-    """Advances 1 ms each time it is read."""
+def sdk_spin(port: dynamixel.PortHandler) -> Callable[[int], bytes]:
+    """The SDK's own read on ``port``: it polls the port, opened with timeout 0."""
+    return functools.partial(SdkPortHandler.readPort, port)
 
-    def __init__(self, start_s: float = 100.0):
-        self.now_s = start_s
 
-    def __call__(self) -> float:
-        self.now_s += 1e-3
-        return self.now_s
+#: At most this many reads per exchange: one per burst of bytes (the header, the
+#: rest), not one per poll.
+HANDFUL = 5
+
+
+@pytest.mark.parametrize("port", ["sim", "inprocess"])
+def test_the_tick_waits_for_a_reply_in_the_kernel_not_in_a_spin(port):
+    # Replies 30 ms late: a spinning reader polls thousands of times meanwhile.
+    settings = make_settings(sim={"timing": "realistic"})
+    with driver_from_settings(settings, port) as driver:
+        driver.link.sim.set_faults(config.FaultSettings(delay_ms=30.0))
+        handler = driver.bus.port_handler
+        reads = counted_reads(handler)
+        driver.read_present()
+        assert 1 <= len(reads) <= HANDFUL
+        spins = counted_reads(handler, sdk_spin(handler))
+        driver.read_present()
+        assert len(spins) > 100 * HANDFUL
+
+
+def test_a_lost_reply_waits_in_the_kernel_and_times_out_after_the_same_allowance():
+    settings = make_settings()
+    with VirtualBus(settings.sim, settings.bus.baud) as bus, \
+            dynamixel.Bus(dynamixel.PortLink(bus.port, reply_margin_ms=20.0),
+                          settings.bus.baud) as raw:
+        port = raw.port_handler
+        reads = counted_reads(port)
+        started_ms = port.getCurrentTime()
+        with pytest.raises(BusTimeout, match=r"^ping: no reply from servo 9 on /dev/"):
+            raw.ping(9, "servo 9")
+        # A ping's status packet is 11 bytes, then the margin: the allowance it always had.
+        allowance_ms = port.tx_time_per_byte * 11 + 20.0
+        assert reads[0] == pytest.approx(allowance_ms)
+        assert 1 <= len(reads) <= HANDFUL
+        assert port.getCurrentTime() - started_ms >= allowance_ms
 
 
 def test_the_port_opens_through_the_hook_and_times_replies_on_the_given_clock():
-    opened = []
+    clock, opened = FakeClock(100.0), []
+    with InProcessBus(make_settings().sim, clock=clock) as sim:
+        def open_in_process(**kwargs):
+            opened.append(kwargs)
+            return sim.open_serial(**kwargs)
 
-    def open_silent(**kwargs):
-        opened.append(kwargs)
-        return SilentLine("loop://", baudrate=kwargs["baudrate"], timeout=kwargs["timeout"])
+        # A margin of 5 s, in virtual time: waited in real time, it would show.
+        link = dynamixel.PortLink(sim.port, reply_margin_ms=5000.0, open_serial=open_in_process,
+                                  clock_s=clock)
+        wall_started_s = time.monotonic()
+        with dynamixel.Bus(link, 1_000_000) as bus:
+            assert opened == [{"port": "inprocess", "baudrate": 1_000_000, "bytesize": 8,
+                               "timeout": 0}]
+            assert bus.port_handler.getCurrentTime() == pytest.approx(clock.now_s * 1000.0)
+            reads = counted_reads(bus.port_handler)
+            started_s = clock.now_s
+            with pytest.raises(BusTimeout, match=r"^ping: no reply from servo 9 on inprocess at"):
+                bus.ping(9, "servo 9")
+            # The reply's wire time plus the margin passed on the fake clock, to a poll.
+            allowance_ms = bus.port_handler.tx_time_per_byte * 11 + 5000.0
+            waited_ms = (clock.now_s - started_s) * 1000.0
+            assert allowance_ms <= waited_ms <= allowance_ms + EMPTY_POLL_S * 1000.0
+            assert 1 <= len(reads) <= HANDFUL
+        assert time.monotonic() - wall_started_s < 2.5
 
+
+def test_a_read_wanting_more_than_comes_ends_when_its_allowance_runs_out_on_a_fake_clock():
     clock = FakeClock()
-    link = dynamixel.PortLink("silent", reply_margin_ms=5.0, open_serial=open_silent,
-                              clock_s=clock)
-    with dynamixel.Bus(link, 1_000_000) as bus:
-        assert opened == [{"port": "silent", "baudrate": 1_000_000, "bytesize": 8, "timeout": 0}]
-        assert bus.port_handler.getCurrentTime() == pytest.approx(clock.now_s * 1000.0)
-        started_s = clock.now_s
-        with pytest.raises(BusTimeout, match=r"^ping: no reply from servo 1 on silent at"):
-            bus.ping(1, "servo 1")
-        # The SDK waited out the reply's wire time plus the 5 ms margin on the fake clock.
-        waited_ms = (clock.now_s - started_s) * 1000.0
-        assert 5.0 < waited_ms < 8.0
+    with InProcessBus(make_settings().sim, clock=clock) as sim:
+        port = dynamixel.PortHandler(sim.port, 2.0, open_serial=sim.open_serial, clock_s=clock)
+        assert port.openPort()
+        try:
+            port.writePort(list(protocol.instruction_packet(1, Instruction.PING)))
+            port.setPacketTimeout(20)
+            reply = port.readPort(20)  # a status packet of 14 bytes comes
+            assert reply[:5] == b"\xff\xff\xfd\x00\x01" and len(reply) == 14
+            waited_ms = port.getTimeSinceStart()
+            assert port.packet_timeout <= waited_ms <= port.packet_timeout + EMPTY_POLL_S * 1e3
+        finally:
+            port.closePort()
+
+
+def test_a_write_larger_than_the_kernels_buffer_goes_out_whole():
+    master, slave = pty.openpty()
+    port = dynamixel.PortHandler(os.ttyname(slave), 2.0)
+    received = bytearray()
+    packet = [i % 251 for i in range(300_000)]
+
+    def drain() -> None:
+        while len(received) < len(packet):
+            received.extend(os.read(master, 65536))
+
+    try:
+        assert port.openPort()
+        reader = threading.Thread(target=drain, daemon=True)
+        reader.start()
+        assert port.writePort(packet) == len(packet)
+        reader.join(10.0)
+        assert bytes(received) == bytes(packet)
+    finally:
+        port.closePort()
+        os.close(slave)
+        os.close(master)
 
 
 def test_a_port_without_a_file_descriptor_still_speaks():

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import errno
 import logging
-import os
-import select
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -57,9 +55,6 @@ log = logging.getLogger(__name__)
 REBOOT_TIMEOUT_S = 3.0
 #: Factory baud of the X series; ``scan`` tries it besides the configured one.
 FACTORY_BAUD = 57600
-#: How long before a reply can first be complete the driver stops sleeping and lets
-#: the SDK poll for it (a sleep may wake this late), s.
-REPLY_WAKE_MARGIN_S = 200e-6
 
 _TRANSIENT = frozenset({COMM_RX_TIMEOUT, COMM_RX_CORRUPT, COMM_TX_FAIL})
 _COMM_TEXT = {COMM_RX_TIMEOUT: "no reply", COMM_RX_CORRUPT: "corrupt or incomplete reply",
@@ -151,7 +146,6 @@ class Bus:
         self.alerts: set[int] = set()
         self.packet_handler = Protocol2PacketHandler()
         self.port_handler: PortHandler | None = None
-        self._fileno: int | None = None
         self._clock_s = link.clock_s or time.monotonic
 
     @property
@@ -201,24 +195,14 @@ class Bus:
         except OSError as error:
             raise self._open_error(error) from None
         self.baud = baud
-        self._fileno = self._serial_fileno()
-        if fcntl is not None and self._fileno is not None:
+        fileno = self.port_handler.fileno
+        if fcntl is not None and fileno is not None:
             try:
-                fcntl.flock(self._fileno, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fileno, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
                 self.port_handler.closePort()
                 raise BusError(f"port {self.port_name} is busy: another program has it "
                                f"open (close it, or pick another --port)") from None
-
-    def _serial_fileno(self) -> int | None:
-        """The port's file descriptor where it can be waited on with select (POSIX
-        serial ports; not Windows', nor a port object without one)."""
-        if os.name != "posix":
-            return None
-        try:
-            return self.port_handler.ser.fileno()
-        except (AttributeError, OSError, ValueError):
-            return None
 
     def _open_error(self, error: OSError) -> BusError:
         code = error.errno
@@ -239,7 +223,7 @@ class Bus:
             if self.port_handler is not None and self.port_handler.is_open:
                 self.port_handler.closePort()
         finally:
-            self.port_handler = self._fileno = None
+            self.port_handler = None
 
     def guarded(self, attempt: Callable[[], T]) -> T:
         """Run one SDK call; whatever happens (errors, Ctrl-C), clear ``is_using``.
@@ -304,29 +288,6 @@ class Bus:
                 raise _comm_error(result, what, where, str(self))
             self.retries_spent += 1
         raise AssertionError("unreachable")  # pragma: no cover
-
-    def sleep_until_reply(self, wire_bytes: int) -> None:
-        """Sleep while a reply cannot be complete yet, then leave the rest to the SDK.
-
-        The SDK busy-waits for a reply (reads with timeout 0). A request and its
-        reply of ``wire_bytes`` in all take at least their wire time after the SDK
-        sent the request, so until shortly before that the driver sleeps on the
-        port instead (waking at once if bytes come sooner), leaving the CPU to
-        other work: on two cores, the virtual bus that is producing the reply.
-        A port without a file descriptor is left to the SDK's polling.
-
-        Parameters
-        ----------
-        wire_bytes : int
-            Bytes of the request just sent plus the reply (stuffing aside).
-        """
-        if self._fileno is None:
-            return
-        port = self.port_handler
-        sleep_s = (port.tx_time_per_byte * wire_bytes - port.getTimeSinceStart()) / 1000.0 \
-            - REPLY_WAKE_MARGIN_S
-        if sleep_s > 0:
-            select.select([self._fileno], [], [], sleep_s)
 
     def check_status(self, servo_id: int, error: int, what: str, where: str) -> None:
         """Note the alert bit of a status byte; raise :class:`ServoError` on an error number."""
@@ -399,7 +360,7 @@ class Bus:
                   what, where)
 
     def sync_read(self, ids: Sequence[int], start: int, length: int, *, fast: bool,
-                  wire_bytes: int, what: str, where: str) -> list[tuple[bytes, int]]:
+                  what: str, where: str) -> list[tuple[bytes, int]]:
         """One Sync Read (or Fast Sync Read) of ``length`` bytes from ``start``.
 
         Parameters
@@ -410,8 +371,6 @@ class Bus:
             First address and byte count.
         fast : bool
             Fast Sync Read (one status packet for all) instead of Sync Read.
-        wire_bytes : int
-            Bytes of the request and its (first) reply, for :meth:`sleep_until_reply`.
         what, where : str
             For messages.
 
@@ -428,7 +387,6 @@ class Bus:
             result = ph.syncReadTx(port, start, length, list(ids), count, fast)
             if result != COMM_SUCCESS:
                 return None, result, 0
-            self.sleep_until_reply(wire_bytes)
             if fast:
                 packet, result = ph.rxPacket(port, True)
                 if result != COMM_SUCCESS:

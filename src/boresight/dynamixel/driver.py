@@ -180,12 +180,6 @@ class Driver:
         self._goal_address = goal.address
         self._read_start = first.address
         self._read_length = last.address + last.size - first.address
-        # Wire bytes of a (Fast) Sync Read request and its (first) reply: the
-        # request is 14 + one per ID; a status packet 11 + data; a Fast Sync Read
-        # reply 8 + per servo error, ID, data and CRC.
-        request = 14 + len(self.joints)
-        self._sync_read_wire_bytes = request + 11 + self._read_length
-        self._fast_read_wire_bytes = request + 8 + len(self.joints) * (4 + self._read_length)
         self._present_layout = _layout(first_model, first.address,
                                        ("Moving", "Present Velocity", "Present Position"))
         self._goals_layout = struct.Struct("<" + "Bi" * len(self.joints))
@@ -409,12 +403,9 @@ class Driver:
         """
         what = "Fast Sync Read of present state" if self.fast_read else \
             "Sync Read of present state"
-        wire_bytes = self._fast_read_wire_bytes if self.fast_read else \
-            self._sync_read_wire_bytes
         try:
             replies = self.bus.sync_read(self._ids, self._read_start, self._read_length,
-                                         fast=self.fast_read, wire_bytes=wire_bytes, what=what,
-                                         where=self._group_where)
+                                         fast=self.fast_read, what=what, where=self._group_where)
         except BusError as error:
             raise self._name_silent_servos(error) from None
         fields = []  # per servo: (moving, velocity units, position ticks)

@@ -1,12 +1,13 @@
 """The serial port the driver opens: what it is (:class:`PortLink`), the SDK's port
-handler with our reply allowance and two hooks (:class:`PortHandler`), and the USB
-latency timer of an adapter behind it.
+handler with our reply allowance, two hooks and a read that waits in the kernel
+(:class:`PortHandler`), and the USB latency timer of an adapter behind it.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import select
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -36,6 +37,8 @@ class PortLink:
         None: as the adapter's latency timer needs (:func:`adapter_reply_margin_ms`).
     open_serial : callable or None
         Opens the port as ``serial.Serial`` would (same keywords); None: ``serial.Serial``.
+        A port without a file descriptor must measure its read ``timeout`` on
+        ``clock_s``, as an in-process bus's port does.
     clock_s : callable () -> float, or None
         The clock reply timeouts are measured on, s; None: the SDK's (wall time).
     """
@@ -47,11 +50,20 @@ class PortLink:
 
 
 class PortHandler(SdkPortHandler):
-    """The SDK's port handler, waiting for a reply as long as the port needs.
+    """The SDK's port handler, waiting for a reply in the kernel, as long as the port needs.
 
     The SDK allows the wire time plus ``2 * LATENCY_TIMER + 2`` ms, with the FTDI
     default of 16 ms, so every lost reply costs 34 ms; here the allowance past
     the wire time is ``reply_margin_ms``.
+
+    The SDK's receive loops call :meth:`readPort` until a reply is complete or
+    :meth:`isPacketTimeout`, on a port opened with timeout 0: read as the SDK does,
+    that loop spins for the whole wait. Here a read that finds nothing sleeps in the
+    kernel until a byte comes or the allowance runs out (``select`` on the port's
+    file descriptor; on a port without one, a read with the time left as its
+    timeout), so the loop turns once per arrival, not once per poll. Where there is
+    a file descriptor, reads and writes go to it directly: pyserial's wrappers of
+    the same system calls cost a tick about 20 us of CPU.
 
     Parameters
     ----------
@@ -73,6 +85,9 @@ class PortHandler(SdkPortHandler):
         self.reply_margin_ms = reply_margin_ms
         self._open_serial = open_serial or serial.Serial
         self._clock_s = clock_s
+        #: The open port's file descriptor, where ``select`` can wait on it (POSIX
+        #: serial ports; not Windows', nor a port object without one); else None.
+        self.fileno: int | None = None
 
     def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 - the SDK's name
         if self.is_open:
@@ -80,9 +95,46 @@ class PortHandler(SdkPortHandler):
         self.ser = self._open_serial(port=self.port_name, baudrate=self.baudrate,
                                      bytesize=serial.EIGHTBITS, timeout=0)
         self.is_open = True
+        self.fileno = _selectable_fileno(self.ser)
         self.ser.reset_input_buffer()
         self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
         return True
+
+    def writePort(self, packet: list[int]) -> int:  # noqa: N802 - the SDK's name
+        """Write ``packet`` whole, straight to the file descriptor where there is one
+        (waiting while the kernel's buffer is full, as pyserial does); the bytes written."""
+        if self.fileno is None:
+            return self.ser.write(packet)
+        data, sent = memoryview(bytes(packet)), 0
+        while sent < len(data):
+            try:
+                sent += os.write(self.fileno, data[sent:])
+            except BlockingIOError:
+                select.select([], [self.fileno], [])
+        return sent
+
+    def readPort(self, length: int) -> bytes:  # noqa: N802 - the SDK's name
+        """Up to ``length`` bytes; while none has come, sleep in the kernel until one
+        does or the current packet's allowance (:meth:`setPacketTimeout`) runs out."""
+        if length <= 0:
+            return b""
+        wait_s = max(0.0, (self.packet_timeout - self.getTimeSinceStart()) / 1000.0)
+        if self.fileno is None:
+            self.ser.timeout = wait_s
+            try:
+                return self.ser.read(length)
+            finally:
+                self.ser.timeout = 0
+        if not select.select([self.fileno], [], [], wait_s)[0]:
+            return b""
+        try:
+            data = os.read(self.fileno, length)
+        except BlockingIOError:
+            return b""
+        if not data:
+            raise serial.SerialException(f"{self.port_name}: readable but no data came "
+                                         f"(adapter unplugged?)")
+        return data
 
     def getCurrentTime(self) -> float:  # noqa: N802 - the SDK's name
         if self._clock_s is None:
@@ -92,6 +144,16 @@ class PortHandler(SdkPortHandler):
     def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 - the SDK's name
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = self.tx_time_per_byte * packet_length + self.reply_margin_ms
+
+
+def _selectable_fileno(port: Any) -> int | None:
+    """``port``'s file descriptor if ``select`` can wait on it, else None."""
+    if os.name != "posix":
+        return None
+    try:
+        return port.fileno()
+    except (AttributeError, OSError, ValueError):
+        return None
 
 
 def latency_timer_ms(port: str, sysfs_root: str = SYSFS_USB_SERIAL) -> int | None:

@@ -13,11 +13,12 @@ servos at another baud do not answer. One port is open at a time (a second open
 fails with ``EBUSY``, as the driver's lock on a real port makes it).
 
 On a :class:`FakeClock` nothing ever waits in real time. A poll of the port (a
-read, ``in_waiting``) that finds no byte due moves the clock to when the next
-reply is due, or on by :data:`EMPTY_POLL_S` when none is coming: the SDK's
-busy-wait for a reply ends exactly at the reply's time, and its timeout for a
-lost one runs out in virtual time, deterministic and fast. On a real clock a
-poll with ``timeout=0`` (the SDK's) returns at once, as on a pty.
+read, ``in_waiting``) that finds fewer bytes than it wants moves the clock to when
+the next reply is due, or on by :data:`EMPTY_POLL_S` when none is coming: a read
+waiting for a reply ends exactly at the reply's time, and a timeout for a lost
+one runs out in virtual time, deterministic and fast. On a real clock a read
+sleeps until its bytes are due or its timeout runs out; with ``timeout=0`` it
+returns at once, as on a pty.
 """
 
 from __future__ import annotations
@@ -226,10 +227,10 @@ class InProcessBus:
             for packet in self._parser.feed(data, now_s):
                 self._schedule.schedule(packet, engine.handle(packet, baud), baud, now_s)
 
-    def _poll(self) -> int:
-        """Take the replies that are due; on a fake clock with none waiting, first let
-        the time of one poll pass. The count of bytes waiting."""
-        if self._virtual and not self._received:
+    def _poll(self, wanted: int = 1) -> int:
+        """Take the replies that are due; on a fake clock with fewer than ``wanted``
+        bytes waiting, first let the time of one poll pass. The count of bytes waiting."""
+        if self._virtual and len(self._received) < wanted:
             due_s = self._schedule.next_due_s()
             step_s = self.clock_s() + EMPTY_POLL_S
             self.clock_s.advance_to(step_s if due_s is None else min(due_s, step_s))
@@ -247,7 +248,7 @@ class InProcessBus:
         deadline_s = None if timeout_s is None else self.clock_s() + timeout_s
         while True:
             with self._lock:
-                waiting = self._poll()
+                waiting = self._poll(size)
                 now_s, due_s = self.clock_s(), self._schedule.next_due_s()
                 if waiting >= size or (deadline_s is not None and now_s >= deadline_s):
                     data = bytes(self._received[:size])
