@@ -1,5 +1,6 @@
 """The bus: decoding status and hardware errors, Fast Sync Read replies, the reply
-allowance on an adapter, and scan (real dynamixel-sdk on the virtual bus's pty)."""
+allowance on an adapter, and scan and its wait (real dynamixel-sdk on the virtual bus's
+pty)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import os
 import pytest
 from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 from test_dynamixel import make_settings
+from test_dynamixel_port import HANDFUL, counted_reads
 
 from boresight import dynamixel
 from boresight.sim import VirtualBus
@@ -84,3 +86,12 @@ def test_scan_finds_servos_at_their_baud_only():
     with bus_from_settings(settings) as bus:
         found = dynamixel.scan(bus, [1_000_000], range(0, 5))
     assert found == [dynamixel.ScanEntry(3, 1030, "XM430-W210", 48, 1_000_000)]
+
+
+def test_a_broadcast_ping_waits_out_its_window_in_the_kernel():
+    # The SDK's reply window at 1 Mbps is most of a second: polled, thousands of reads.
+    settings = make_settings()
+    with bus_from_settings(settings, "sim") as bus:
+        reads = counted_reads(bus.port_handler)
+        assert sorted(bus.broadcast_ping()) == [1, 2]
+        assert 1 <= len(reads) <= 2 * HANDFUL

@@ -195,10 +195,10 @@ class Bus:
         except OSError as error:
             raise self._open_error(error) from None
         self.baud = baud
-        fileno = self.port_handler.fileno
-        if fcntl is not None and fileno is not None:
+        fd = self.port_handler.fd
+        if fcntl is not None and fd is not None:
             try:
-                fcntl.flock(fileno, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
                 self.port_handler.closePort()
                 raise BusError(f"port {self.port_name} is busy: another program has it "

@@ -87,7 +87,7 @@ class PortHandler(SdkPortHandler):
         self._clock_s = clock_s
         #: The open port's file descriptor, where ``select`` can wait on it (POSIX
         #: serial ports; not Windows', nor a port object without one); else None.
-        self.fileno: int | None = None
+        self.fd: int | None = None
 
     def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 - the SDK's name
         if self.is_open:
@@ -95,22 +95,26 @@ class PortHandler(SdkPortHandler):
         self.ser = self._open_serial(port=self.port_name, baudrate=self.baudrate,
                                      bytesize=serial.EIGHTBITS, timeout=0)
         self.is_open = True
-        self.fileno = _selectable_fileno(self.ser)
+        self.fd = _selectable_fd(self.ser)
         self.ser.reset_input_buffer()
         self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
         return True
 
+    def closePort(self) -> None:  # noqa: N802 - the SDK's name
+        super().closePort()
+        self.fd = None
+
     def writePort(self, packet: list[int]) -> int:  # noqa: N802 - the SDK's name
         """Write ``packet`` whole, straight to the file descriptor where there is one
         (waiting while the kernel's buffer is full, as pyserial does); the bytes written."""
-        if self.fileno is None:
+        if self.fd is None:
             return self.ser.write(packet)
         data, sent = memoryview(bytes(packet)), 0
         while sent < len(data):
             try:
-                sent += os.write(self.fileno, data[sent:])
+                sent += os.write(self.fd, data[sent:])
             except BlockingIOError:
-                select.select([], [self.fileno], [])
+                select.select([], [self.fd], [])
         return sent
 
     def readPort(self, length: int) -> bytes:  # noqa: N802 - the SDK's name
@@ -119,16 +123,16 @@ class PortHandler(SdkPortHandler):
         if length <= 0:
             return b""
         wait_s = max(0.0, (self.packet_timeout - self.getTimeSinceStart()) / 1000.0)
-        if self.fileno is None:
+        if self.fd is None:
             self.ser.timeout = wait_s
             try:
                 return self.ser.read(length)
             finally:
                 self.ser.timeout = 0
-        if not select.select([self.fileno], [], [], wait_s)[0]:
+        if not select.select([self.fd], [], [], wait_s)[0]:
             return b""
         try:
-            data = os.read(self.fileno, length)
+            data = os.read(self.fd, length)
         except BlockingIOError:
             return b""
         if not data:
@@ -146,7 +150,7 @@ class PortHandler(SdkPortHandler):
         self.packet_timeout = self.tx_time_per_byte * packet_length + self.reply_margin_ms
 
 
-def _selectable_fileno(port: Any) -> int | None:
+def _selectable_fd(port: Any) -> int | None:
     """``port``'s file descriptor if ``select`` can wait on it, else None."""
     if os.name != "posix":
         return None
