@@ -3,17 +3,16 @@ test runs on every backend (the in-process bus, the pty bus, hardware)."""
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import os
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 
-import dynamixel_sdk as sdk
+import numpy as np
 import pytest
-import serial
 
-from boresight import config
+from boresight import config, dynamixel, unit
 from boresight.sim import VirtualBus
 from boresight.sim.inprocess import FakeClock, InProcessBus
 
@@ -67,52 +66,26 @@ def no_leaked_ports_or_processes():
 
 # -- one test, every backend (python-can's Back2BackTestCase pattern) ---------------------
 
-class HookedPortHandler(sdk.PortHandler):
-    """The SDK's port handler with the driver's two hooks: ``open_serial`` opens the
-    port (default ``serial.Serial``), ``clock_s`` is its clock (default the SDK's);
-    a reply may take ``reply_margin_ms`` past its wire time."""
-
-    def __init__(self, port_name: str, reply_margin_ms: float, *,
-                 open_serial: Callable[..., serial.SerialBase] | None = None,
-                 clock_s: Callable[[], float] | None = None):
-        super().__init__(port_name)
-        self.reply_margin_ms = reply_margin_ms
-        self.open_serial = open_serial or serial.Serial
-        self.clock_s = clock_s
-
-    def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 - the SDK's names
-        if self.is_open:
-            self.closePort()
-        self.ser = self.open_serial(port=self.port_name, baudrate=self.baudrate, bytesize=8,
-                                    timeout=0)
-        self.is_open = True
-        self.ser.reset_input_buffer()
-        self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
-        return True
-
-    def getCurrentTime(self) -> float:  # noqa: N802
-        return super().getCurrentTime() if self.clock_s is None else self.clock_s() * 1000.0
-
-    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802
-        self.packet_start_time = self.getCurrentTime()
-        self.packet_timeout = self.tx_time_per_byte * packet_length + self.reply_margin_ms
-
-
 #: Reply allowance of the SDK ports tests open, ms: generous, so a descheduled client
 #: on a loaded machine never misses a reply that is there (a lost one costs this long).
 TEST_REPLY_MARGIN_MS = 100.0
 
+#: Where an in-process bus's fake clock starts, s: far from 0, so that a deadline
+#: ``now + (deadline - now)`` the loop sleeps to lands exactly on it.
+FAKE_CLOCK_START_S = 1000.0
+
 
 @pytest.fixture
-def open_sdk_port() -> Iterator[Callable[..., HookedPortHandler]]:
+def open_sdk_port() -> Iterator[Callable[..., dynamixel.PortHandler]]:
     """``open_sdk_port(port_name, baud=1_000_000, *, open_serial=None, clock_s=None,
-    reply_margin_ms=TEST_REPLY_MARGIN_MS)``: an SDK port handler, open; the fixture
-    closes whatever the test left open."""
-    opened: list[HookedPortHandler] = []
+    reply_margin_ms=TEST_REPLY_MARGIN_MS)``: the driver's SDK port handler, open; the
+    fixture closes whatever the test left open."""
+    opened: list[dynamixel.PortHandler] = []
 
     def open_port(port_name: str, baud: int = 1_000_000, *,
-                  reply_margin_ms: float = TEST_REPLY_MARGIN_MS, **hooks) -> HookedPortHandler:
-        port = HookedPortHandler(port_name, reply_margin_ms, **hooks)
+                  reply_margin_ms: float = TEST_REPLY_MARGIN_MS, **hooks
+                  ) -> dynamixel.PortHandler:
+        port = dynamixel.PortHandler(port_name, reply_margin_ms, **hooks)
         port.baudrate = baud
         assert port.openPort()
         opened.append(port)
@@ -124,73 +97,185 @@ def open_sdk_port() -> Iterator[Callable[..., HookedPortHandler]]:
             port.closePort()
 
 
-@dataclass
-class Backend:
-    """One wire a test runs over.
+def _unit_settings(pan: dict | None = None, tilt: dict | None = None, bus: dict | None = None,
+                   sim: dict | None = None) -> config.Settings:
+    """Two XL430-W250 (pan -170..170 deg, tilt -60..85 deg) on the virtual bus in instant
+    timing; dicts override TOML keys."""
+    return config.from_dict({
+        "joints": {"pan": {"id": 1, "min_deg": -170.0, "max_deg": 170.0, **(pan or {})},
+                   "tilt": {"id": 2, "min_deg": -60.0, "max_deg": 85.0, **(tilt or {})}},
+        "bus": bus or {},
+        "sim": {"timing": "instant", **(sim or {})},
+    }, "test.toml")
 
-    Attributes
+
+@pytest.fixture
+def unit_settings():
+    """A factory of a unit's settings: ``unit_settings(pan=, tilt=, bus=, sim=)``, each a
+    dict of TOML keys over two XL430-W250 in instant timing."""
+    return _unit_settings
+
+
+class Backend:
+    """One wire a test runs over, and its clock.
+
+    Parameters
     ----------
     name : str
-        ``"inprocess"``, ``"pty"`` or ``"hardware"``.
+        ``"inprocess"`` (the in-process bus on a :class:`FakeClock`), ``"pty"`` (the
+        virtual bus in its own process) or ``"hardware"``.
     settings : config.Settings
         The unit: the test's (``backend_settings``) on a simulator, the config's
         (``BORESIGHT_CONFIG``) on hardware.
-    port : str
-        The port name to open.
-    bus : InProcessBus or VirtualBus or None
-        The simulator's control API (spy logs, registers, faults); None on hardware.
-    open_serial : callable or None
-        The port handler's hook that opens the port (None: ``serial.Serial``).
+    hardware_port : str or None
+        The adapter, on hardware.
+
+    Attributes
+    ----------
     clock_s : callable () -> float
-        The backend's clock, s (virtual time in process), the port handler's other hook.
+        The backend's clock, s (virtual time in process).
     sleep : callable (float) -> None
         Sleeps on that clock, s.
+    virtual : bool
+        Whether time is virtual (nothing waits in real time; deadlines are exact).
     tolerance_ticks : int
         How far a servo may stop from its goal (a loaded servo stops short).
     """
 
-    name: str
-    settings: config.Settings
-    port: str
-    bus: InProcessBus | VirtualBus | None
-    open_serial: Callable[..., serial.SerialBase] | None = None
-    clock_s: Callable[[], float] = time.monotonic
-    sleep: Callable[[float], None] = time.sleep
-    tolerance_ticks: int = 0
+    def __init__(self, name: str, settings: config.Settings, hardware_port: str | None = None):
+        self.name = name
+        self.settings = settings
+        self._default_settings = settings
+        self._hardware_port = hardware_port
+        self._fake_clock = FakeClock(FAKE_CLOCK_START_S) if name == "inprocess" else None
+        self.virtual = self._fake_clock is not None
+        self.clock_s: Callable[[], float] = self._fake_clock or time.monotonic
+        self.sleep: Callable[[float], None] = (self._fake_clock.sleep if self.virtual
+                                               else time.sleep)
+        self.tolerance_ticks = 8 if name == "hardware" else 0
+        self._bus: InProcessBus | VirtualBus | None = None
+
+    @property
+    def simulated(self) -> bool:
+        return self.name != "hardware"
+
+    def start(self, settings: config.Settings | None = None) -> InProcessBus | VirtualBus:
+        """Power up the simulated unit of ``settings`` (default the backend's) in place of
+        the one running, and return its control API (spy logs, registers, faults)."""
+        assert self.simulated, "a test that starts a simulator takes sim_backend"
+        self.stop()
+        self.settings = settings or self._default_settings
+        sim, baud = self.settings.sim, self.settings.bus.baud
+        self._bus = (InProcessBus(sim, baud, self._fake_clock) if self.virtual
+                     else VirtualBus(sim, baud)).start()
+        return self._bus
+
+    def stop(self) -> None:
+        """Power the simulated unit off (if one runs)."""
+        if self._bus is not None:
+            self._bus.stop()
+            self._bus = None
+
+    @property
+    def bus(self) -> InProcessBus | VirtualBus | None:
+        """The simulator's control API (started with the backend's unit on first use);
+        None on hardware."""
+        if self._bus is None and self.simulated:
+            self.start(self.settings)
+        return self._bus
+
+    @property
+    def port(self) -> str:
+        """The port name an SDK port handler opens (with :attr:`hooks`)."""
+        return self.bus.port if self.simulated else self._hardware_port
 
     @property
     def hooks(self) -> dict:
-        """The keyword arguments that plug a port handler into this backend."""
-        return {"open_serial": self.open_serial, "clock_s": self.clock_s}
+        """The keyword arguments that plug an SDK port handler into this backend."""
+        if not self.virtual:
+            return {"open_serial": None, "clock_s": None}
+        return {"open_serial": self.bus.open_serial, "clock_s": self.bus.clock_s}
+
+    def link(self, reply_margin_ms: float | None = None) -> dynamixel.PortLink | str:
+        """What :func:`boresight.unit.driver_from_settings` takes as the port: the root's
+        transport to the running simulator (``driver.link.sim`` is its control API, and
+        its reply allowance ``reply_margin_ms`` if given), or the adapter's name."""
+        if not self.simulated:
+            return self._hardware_port
+        transport = (unit.inprocess_bus_transport(self.bus) if self.virtual
+                     else unit.pty_bus_transport(self.bus, self.settings))
+        if reply_margin_ms is None:
+            return transport
+        return dataclasses.replace(transport, reply_margin_ms=reply_margin_ms)
+
+    def controller(self, settings: config.Settings, driver, pantilt, **loop_options):
+        """A Controller on ``settings``' options over ``driver``, on this backend's clock
+        (in process: the fake clock, its sleep, no spin); ``loop_options`` as Controller
+        takes them (``log``, ``on_tick``, or another ``clock`` and ``sleep``)."""
+        from boresight.controller import Controller
+
+        if self.virtual:
+            loop_options = {"clock": self.clock_s, "sleep": self.sleep, "spin_s": 0.0,
+                            **loop_options}
+        return Controller(unit.controller_options_from_settings(settings), driver, pantilt,
+                          **loop_options)
+
+    def wait_until(self, condition: Callable[[], bool], timeout_s: float = 10.0) -> bool:
+        """Poll ``condition`` every ms of this backend's clock until it holds (True) or
+        ``timeout_s`` has passed (False)."""
+        deadline_s = self.clock_s() + timeout_s
+        while not condition():
+            if self.clock_s() > deadline_s:
+                return False
+            self.sleep(0.001)
+        return True
+
+    def settle(self, driver: dynamixel.Driver, timeout_s: float = 10.0) -> dynamixel.PresentState:
+        """Read until both servos stand (within :attr:`tolerance_ticks`) at their last
+        goals, or ``timeout_s`` has passed; the last state read."""
+        states = []
+
+        def standing() -> bool:
+            states.append(driver.read_present())
+            off = np.abs(states[-1].position_ticks - driver.last_goal_ticks)
+            return bool(np.all(off <= self.tolerance_ticks) and not states[-1].moving.any())
+
+        self.wait_until(standing, timeout_s)
+        return states[-1]
 
 
 @pytest.fixture
 def backend_settings() -> config.Settings:
     """The unit the simulated backends emulate (a module overrides it for another)."""
-    return config.from_dict({
-        "joints": {"pan": {"id": 1, "min_deg": -170.0, "max_deg": 170.0},
-                   "tilt": {"id": 2, "min_deg": -60.0, "max_deg": 85.0}},
-        "sim": {"timing": "instant"}}, "test.toml")
+    return _unit_settings()
+
+
+def _backend(name: str, settings: config.Settings) -> Iterator[Backend]:
+    if name == "hardware":
+        port = os.environ.get("BORESIGHT_PORT")
+        if not port:
+            pytest.skip("set BORESIGHT_PORT to a Dynamixel adapter to run on hardware")
+        yield Backend(name, config.load(), port)
+        return
+    backend = Backend(name, settings)
+    try:
+        yield backend
+    finally:
+        backend.stop()
 
 
 @pytest.fixture(params=["inprocess", "pty", pytest.param("hardware", marks=pytest.mark.hardware)])
 def backend(request, backend_settings) -> Iterator[Backend]:
     """Each backend in turn: the in-process bus on a fake clock, the pty bus in its own
     process, and the adapter ``BORESIGHT_PORT`` names (skipped without it)."""
-    settings = backend_settings
-    if request.param == "inprocess":
-        clock = FakeClock()
-        with InProcessBus(settings.sim, settings.bus.baud, clock) as bus:
-            yield Backend("inprocess", settings, bus.port, bus, bus.open_serial, bus.clock_s,
-                          clock.sleep)
-    elif request.param == "pty":
-        with VirtualBus(settings.sim, settings.bus.baud) as bus:
-            yield Backend("pty", settings, bus.port, bus)
-    else:
-        port = os.environ.get("BORESIGHT_PORT")
-        if not port:
-            pytest.skip("set BORESIGHT_PORT to a Dynamixel adapter to run on hardware")
-        yield Backend("hardware", config.load(), port, None, tolerance_ticks=8)
+    yield from _backend(request.param, backend_settings)
+
+
+@pytest.fixture(params=["inprocess", "pty"])
+def sim_backend(request, backend_settings) -> Iterator[Backend]:
+    """Each simulated backend in turn, for tests that choose the servos (``start``), spy
+    on the bus or inject faults."""
+    yield from _backend(request.param, backend_settings)
 
 # -- the loop: shared factories of the ticker, controller, tracking and script tests
 
@@ -255,16 +340,6 @@ def _instant_settings(**sections):
     return config.from_dict(data, "test")
 
 
-def _make_controller(settings, driver, pantilt, **loop_options):
-    """A Controller on ``settings``' options; ``loop_options`` as Controller takes them
-    (``clock``, ``sleep``, ``log``, ``on_tick``)."""
-    from boresight.controller import Controller
-    from boresight.unit import controller_options_from_settings
-
-    return Controller(controller_options_from_settings(settings), driver, pantilt,
-                      **loop_options)
-
-
 @pytest.fixture
 def stepping_clock():
     """The :class:`SteppingClock` class: call it for a clock
@@ -282,12 +357,6 @@ def tick_recorder():
 def instant_settings():
     """A factory of the packaged unit's settings with instant bus timing and overrides."""
     return _instant_settings
-
-
-@pytest.fixture
-def make_controller():
-    """A factory of controllers: ``make_controller(settings, driver, pantilt, **options)``."""
-    return _make_controller
 
 
 @pytest.fixture

@@ -3,30 +3,29 @@
 from __future__ import annotations
 
 import pytest
-from test_dynamixel import make_settings
 
 from boresight import dynamixel, unit
 from boresight.errors import ConfigError
 
 
 @pytest.mark.parametrize("port", [None, ""])
-def test_no_port_or_an_empty_one_means_the_configured_port(port):
-    settings = make_settings()  # bus.port defaults to "sim"
+def test_no_port_or_an_empty_one_means_the_configured_port(port, unit_settings):
+    settings = unit_settings()  # bus.port defaults to "sim"
     with unit.open_transport(settings, port) as transport:
         sim = transport.sim
         assert sim.alive and transport.name == sim.port
     assert not sim.alive
 
 
-def test_any_other_name_is_a_serial_device_as_given():
-    with unit.open_transport(make_settings(), "/dev/ttyUSB77") as transport:
+def test_any_other_name_is_a_serial_device_as_given(unit_settings):
+    with unit.open_transport(unit_settings(), "/dev/ttyUSB77") as transport:
         assert transport == unit.Transport("/dev/ttyUSB77")
         assert (transport.reply_margin_ms, transport.open_serial, transport.sim) == (
             None, None, None)
 
 
-def test_reply_timeout_on_the_virtual_bus_outlasts_a_loaded_machine():
-    settings = make_settings(sim={"usb_latency_ms": 4.0})
+def test_reply_timeout_on_the_virtual_bus_outlasts_a_loaded_machine(unit_settings):
+    settings = unit_settings(sim={"usb_latency_ms": 4.0})
     with unit.driver_from_settings(settings, "sim") as driver:
         driver.read_present()
         port = driver.bus.port_handler
@@ -35,8 +34,8 @@ def test_reply_timeout_on_the_virtual_bus_outlasts_a_loaded_machine():
             port.tx_time_per_byte * (11 + 14) * 2 + unit.SIM_REPLY_MARGIN_MS + 8.0)
 
 
-def test_the_driver_gets_the_bus_options():
-    settings = make_settings(bus={"retries": 7, "baud": 57600, "on_exit": "release",
+def test_the_driver_gets_the_bus_options(unit_settings):
+    settings = unit_settings(bus={"retries": 7, "baud": 57600, "on_exit": "release",
                                   "servo_profile": "servo", "fast_read": False,
                                   "return_delay_us": 10})
     assert unit.driver_options_from_settings(settings) == dynamixel.DriverOptions(
@@ -44,18 +43,18 @@ def test_the_driver_gets_the_bus_options():
         fast_read=False, on_exit="release")
 
 
-def test_a_bad_joint_fails_before_the_virtual_bus_starts(monkeypatch):
+def test_a_bad_joint_fails_before_the_virtual_bus_starts(monkeypatch, unit_settings):
     def no_transport(*args):
         raise AssertionError("the transport must not open")
 
     monkeypatch.setitem(unit.TRANSPORTS, "sim", no_transport)
     with pytest.raises(ConfigError, match=r"^test\.toml: joints\.pan\.zero_ticks: "), \
-            unit.driver_from_settings(make_settings(pan={"zero_ticks": 0})):
+            unit.driver_from_settings(unit_settings(pan={"zero_ticks": 0})):
         pass
 
 
-def test_inprocess_is_the_virtual_bus_in_this_process_through_the_same_driver():
-    settings = make_settings()
+def test_inprocess_is_the_virtual_bus_in_this_process_through_the_same_driver(unit_settings):
+    settings = unit_settings()
     with unit.driver_from_settings(settings, "inprocess") as driver:
         sim = driver.link.sim
         assert driver.link.name == "inprocess" and driver.link.open_serial == sim.open_serial
@@ -64,3 +63,10 @@ def test_inprocess_is_the_virtual_bus_in_this_process_through_the_same_driver():
         assert sim.goal_log(settings.tilt.servo_id)[-1] == ticks[1]
         assert driver.read_present().position_ticks.shape == (2,)
     assert not sim.alive
+
+
+def test_a_link_is_a_transport_the_caller_opened_used_as_given(backend_settings):
+    link = dynamixel.PortLink("loop", 5.0, open_serial=object)
+    with unit.open_transport(backend_settings, link) as transport:
+        assert transport is link
+

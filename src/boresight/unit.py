@@ -49,9 +49,9 @@ class Transport(dynamixel.PortLink):
 
     Attributes
     ----------
-    sim : boresight.sim.VirtualBus or None
-        The virtual bus behind the port, if the root started one (its spy log and
-        register backdoor are for tests and tools).
+    sim : boresight.sim.VirtualBus or boresight.sim.inprocess.InProcessBus or None
+        The virtual bus behind the port, if one is (its spy log and register
+        backdoor are for tests and tools).
     """
 
     sim: Any = None
@@ -63,31 +63,44 @@ def _serial_device(settings: config.Settings, port: str, stack: contextlib.ExitS
     return Transport(port)
 
 
-def _spawned_virtual_bus(settings: config.Settings, port: str, stack: contextlib.ExitStack
-                         ) -> Transport:
-    """A :class:`~boresight.sim.VirtualBus` from ``settings.sim`` in its own process, on a
-    pty; stopped when the transport closes.
+def pty_bus_transport(sim, settings: config.Settings) -> Transport:
+    """The transport to a started :class:`~boresight.sim.VirtualBus` (``sim``) of
+    ``settings``: its pty.
 
     The reply allowance is :data:`SIM_REPLY_MARGIN_MS` plus twice the bus's simulated
     USB latency, so that a loaded machine delaying the pty (or descheduling the
     SDK's polling) is never taken for a lost reply.
     """
+    return Transport(sim.port, SIM_REPLY_MARGIN_MS + 2.0 * settings.sim.usb_latency_ms, sim=sim)
+
+
+def inprocess_bus_transport(sim) -> Transport:
+    """The transport to a started :class:`~boresight.sim.inprocess.InProcessBus`
+    (``sim``): its pyserial port, timed on the bus's clock (a fake clock included).
+    A servo there never answers late, so a reply is lost only by a fault."""
+    return Transport(sim.port, SIM_REPLY_MARGIN_MS, open_serial=sim.open_serial,
+                     clock_s=sim.clock_s, sim=sim)
+
+
+def _spawned_virtual_bus(settings: config.Settings, port: str, stack: contextlib.ExitStack
+                         ) -> Transport:
+    """A :class:`~boresight.sim.VirtualBus` from ``settings.sim`` in its own process, on a
+    pty (:func:`pty_bus_transport`); stopped when the transport closes."""
     from boresight.sim import VirtualBus
 
-    sim = stack.enter_context(VirtualBus(settings.sim, settings.bus.baud))
-    return Transport(sim.port, SIM_REPLY_MARGIN_MS + 2.0 * settings.sim.usb_latency_ms, sim=sim)
+    return pty_bus_transport(stack.enter_context(VirtualBus(settings.sim, settings.bus.baud)),
+                             settings)
 
 
 def _in_process_virtual_bus(settings: config.Settings, port: str,
                             stack: contextlib.ExitStack) -> Transport:
     """A :class:`~boresight.sim.inprocess.InProcessBus` from ``settings.sim`` in this
-    process, behind a pyserial port on the real clock; stopped when the transport closes.
-    A servo there never answers late, so a reply is lost only by a fault."""
+    process, on the real clock (:func:`inprocess_bus_transport`); stopped when the
+    transport closes."""
     from boresight.sim.inprocess import open_inprocess
 
-    sim = stack.enter_context(open_inprocess(settings.sim, settings.bus.baud))
-    return Transport(sim.port, SIM_REPLY_MARGIN_MS, open_serial=sim.open_serial,
-                     clock_s=sim.clock_s, sim=sim)
+    return inprocess_bus_transport(
+        stack.enter_context(open_inprocess(settings.sim, settings.bus.baud)))
 
 
 #: Port names with a transport of their own; any other name is a serial device.
@@ -98,9 +111,14 @@ TRANSPORTS: dict[str, Callable[[config.Settings, str, contextlib.ExitStack], Tra
 
 
 @contextlib.contextmanager
-def open_transport(settings: config.Settings, port: str | None = None) -> Iterator[Transport]:
+def open_transport(settings: config.Settings, port: str | dynamixel.PortLink | None = None
+                   ) -> Iterator[dynamixel.PortLink]:
     """The transport for ``port`` (default, and for ``""``: ``settings.bus.port``), closed
-    on exit."""
+    on exit; a :class:`dynamixel.PortLink` is a transport the caller opened (such as
+    :func:`inprocess_bus_transport` of a bus on a fake clock), used as given."""
+    if isinstance(port, dynamixel.PortLink):
+        yield port
+        return
     name = port or settings.bus.port
     with contextlib.ExitStack() as stack:
         yield TRANSPORTS.get(name, _serial_device)(settings, name, stack)
@@ -144,8 +162,8 @@ def driver_options_from_settings(settings: config.Settings) -> dynamixel.DriverO
 
 
 @contextlib.contextmanager
-def bus_from_settings(settings: config.Settings, port: str | None = None
-                      ) -> Iterator[dynamixel.Bus]:
+def bus_from_settings(settings: config.Settings,
+                      port: str | dynamixel.PortLink | None = None) -> Iterator[dynamixel.Bus]:
     """An open :class:`dynamixel.Bus` on ``port`` (default ``settings.bus.port``), for
     verbs that address servos one by one (``scan``, ``reboot``)."""
     with open_transport(settings, port) as transport, \
@@ -155,7 +173,8 @@ def bus_from_settings(settings: config.Settings, port: str | None = None
 
 
 @contextlib.contextmanager
-def driver_from_settings(settings: config.Settings, port: str | None = None, *,
+def driver_from_settings(settings: config.Settings, port: str | dynamixel.PortLink | None = None,
+                         *,
                          configure: bool = True) -> Iterator[dynamixel.Driver]:
     """An entered :class:`dynamixel.Driver` for the joints of ``settings`` on ``port``
     (default ``settings.bus.port``); its :attr:`~dynamixel.Driver.link` is the
