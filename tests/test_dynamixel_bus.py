@@ -7,7 +7,6 @@ import os
 
 import pytest
 from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
-from test_dynamixel import make_settings
 
 from boresight import dynamixel
 from boresight.sim import VirtualBus
@@ -52,8 +51,8 @@ def test_split_fast_reply_takes_unstuffed_data_as_is():
     assert dynamixel.split_fast_reply(stuffed, [1, 2], 5) is None
 
 
-def test_reply_timeout_follows_the_adapters_latency_timer(tmp_path):
-    settings = make_settings()
+def test_reply_timeout_follows_the_adapters_latency_timer(tmp_path, unit_settings):
+    settings = unit_settings()
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
         tty = tmp_path / os.path.basename(bus.port)
         tty.mkdir()
@@ -68,8 +67,8 @@ def test_reply_timeout_follows_the_adapters_latency_timer(tmp_path):
                     port.tx_time_per_byte * 11 + 2 * latency_ms + 2.0)
 
 
-def test_reply_timeout_as_the_link_says():
-    settings = make_settings()
+def test_reply_timeout_as_the_link_says(unit_settings):
+    settings = unit_settings()
     with VirtualBus(settings.sim, settings.bus.baud) as bus, \
             dynamixel.Bus(dynamixel.PortLink(bus.port, reply_margin_ms=7.5),
                           settings.bus.baud) as raw:
@@ -78,8 +77,8 @@ def test_reply_timeout_as_the_link_says():
         assert port.packet_timeout == pytest.approx(port.tx_time_per_byte * 11 + 7.5)
 
 
-def test_scan_finds_servos_at_their_baud_only():
-    settings = make_settings(sim={"servos": [{"id": 3, "model": "XM430-W210", "fw": 48},
+def test_scan_finds_servos_at_their_baud_only(unit_settings):
+    settings = unit_settings(sim={"servos": [{"id": 3, "model": "XM430-W210", "fw": 48},
                                              {"id": 7, "model": "XL330-M288"}]})
     with bus_from_settings(settings) as bus:
         found = dynamixel.scan(bus, [1_000_000], range(0, 5))
