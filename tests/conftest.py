@@ -1,13 +1,18 @@
 """Suite-wide fixtures: every test must close the ports and processes it opened; one
-test runs on every backend (the in-process bus, the pty bus, hardware)."""
+test runs on every backend (``backend``: the in-process bus on a fake clock, the pty bus,
+hardware; ``sim_backend``: the two simulators), each a :class:`Backend` that starts the
+unit, links the driver to it, runs the loop on its clock and waits on it; the factories
+of units, scripts, clocks and tick hooks the driver, loop and script tests share."""
 
 from __future__ import annotations
 
 import dataclasses
 import multiprocessing
 import os
+import textwrap
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -320,18 +325,12 @@ class TickRecorder:
     @property
     def sent(self):
         """The goal ticks of every tick that wrote, shape (writes, 2)."""
-        import numpy as np
-
         return np.array([r.goal_ticks for r in self.records if r.wrote]).reshape(-1, 2)
 
 
 def _instant_settings(**sections):
     """The packaged unit with ``instant`` bus timing and section overrides
     (``controller={"rate_hz": 200.0}``)."""
-    from pathlib import Path
-
-    from boresight import config
-
     packaged = Path(config.__file__).parent / "data" / "pantilt.toml"
     data = config.tomllib.loads(packaged.read_text())
     data["sim"]["timing"] = "instant"
@@ -363,8 +362,6 @@ def instant_settings():
 def write_script(tmp_path):
     """A factory: write dedented TOML ``text`` to ``folder / name`` (default the test's
     tmp_path, ``s.toml``) and return the path."""
-    import textwrap
-
     def write(text: str, name: str = "s.toml", folder=None):
         path = (tmp_path if folder is None else folder) / name
         path.write_text(textwrap.dedent(text))

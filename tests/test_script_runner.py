@@ -1,5 +1,5 @@
-"""A script's timeline run on the controller over the virtual bus: the goals the bus got,
-the errors measured, and a Ctrl-C mid-run."""
+"""A script's timeline run on the controller over the in-process bus (the loop on its fake
+clock) and the pty bus: the goals the bus got, the errors measured, and a Ctrl-C mid-run."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def contains_in_order(log, samples, max_skipped):
 
 
 def test_execute_runs_every_kind_and_the_bus_gets_the_planned_goals(
-        instant_settings, make_controller, write_script):
+        sim_backend, instant_settings, write_script):
     settings = instant_settings()
     steps = schema.load(write_script("""
         [[steps]]
@@ -57,8 +57,9 @@ def test_execute_runs_every_kind_and_the_bus_gets_the_planned_goals(
         duration_s = 0.4
         ramp_s = 0.1
     """))
-    with driver_from_settings(settings, "sim") as driver:
-        controller = make_controller(settings, driver, PANTILT)
+    sim_backend.start(settings)
+    with driver_from_settings(settings, sim_backend.link()) as driver:
+        controller = sim_backend.controller(settings, driver, PANTILT)
         timeline = planner.plan_timeline(steps, motion_limits_from_settings(settings), PANTILT,
                                          settings.controller.rate_hz,
                                          start_rad=controller.commanded_rad)
@@ -75,6 +76,8 @@ def test_execute_runs_every_kind_and_the_bus_gets_the_planned_goals(
     one_tick_rad = settings.pan.model.rad_per_tick
     assert result.max_pointing_error_rad <= 2 * one_tick_rad
     assert result.max_tracking_error_rad > 0
+    if sim_backend.virtual:  # virtual time: the loop never stalls
+        assert result.stats.skipped_ticks == 0 and result.stats.overruns == 0
     if result.stats.skipped_ticks == 0:  # a stalled loop leaves the unit behind the plan
         assert result.max_tracking_error_rad < math.radians(1.0)
     ran = result.stats.ticks + result.stats.skipped_ticks
@@ -86,7 +89,7 @@ def test_execute_runs_every_kind_and_the_bus_gets_the_planned_goals(
     assert "4 steps in" in result.text()
 
 
-def test_ctrl_c_mid_run_restores_the_hook_and_leaves_a_complete_log(tmp_path, make_controller):
+def test_ctrl_c_mid_run_restores_the_hook_and_leaves_a_complete_log(tmp_path, sim_backend):
     settings = config.load()
     pantilt = pantilt_from_settings(settings)
     steps = schema.from_dict({"steps": [{"pan_tilt_deg": [40, 0]}, {"dwell_s": 5.0}]})
@@ -98,9 +101,11 @@ def test_ctrl_c_mid_run_restores_the_hook_and_leaves_a_complete_log(tmp_path, ma
             raise KeyboardInterrupt
 
     log_path = tmp_path / "ticks.csv"
-    with driver_from_settings(settings, "sim") as driver, TickLog(log_path) as log:
-        controller = make_controller(settings, driver, pantilt, log=log,
-                                     on_tick=interrupt_after_50)
+    sim_backend.start(settings)
+    with driver_from_settings(settings, sim_backend.link()) as driver, \
+            TickLog(log_path) as log:
+        controller = sim_backend.controller(settings, driver, pantilt, log=log,
+                                            on_tick=interrupt_after_50)
         timeline = planner.plan_timeline(steps, motion_limits_from_settings(settings), pantilt,
                                          settings.controller.rate_hz,
                                          start_rad=controller.commanded_rad)

@@ -1,5 +1,6 @@
 """Following targets that arrive while the unit moves: the Tracker's takeovers on their
-own, then Controller.track end to end on the virtual bus, the clipped moves, and polled."""
+own, then Controller.track end to end on the in-process bus (the loop on its fake clock)
+and the pty bus, the clipped moves, and polled."""
 
 from __future__ import annotations
 
@@ -96,15 +97,21 @@ def test_a_move_that_never_ends_is_sampled_every_tick_and_the_tracker_keeps_goin
     np.testing.assert_array_equal(sent[:, 1], 0.0)
 
 
+@pytest.fixture
+def backend_settings(instant_settings):
+    """The packaged unit, in instant bus timing."""
+    return instant_settings()
+
+
 def test_track_follows_a_scripted_stream_smoothly_and_settles_on_the_last_target(
-        instant_settings, make_controller, tick_recorder):
-    settings = instant_settings()
+        sim_backend, tick_recorder):
+    settings = sim_backend.settings
     pantilt = pantilt_from_settings(settings)
     points = [np.array([2.0, 0.5, 0.3]), np.array([1.0, -1.0, 0.5]), np.array([0.5, 1.5, 1.0])]
     stream = [points[0], *[None] * 15, points[1], *[None] * 8, points[2]]
     ticks = tick_recorder()
-    with driver_from_settings(settings, "sim") as driver:
-        controller = make_controller(settings, driver, pantilt, on_tick=ticks)
+    with driver_from_settings(settings, sim_backend.link()) as driver:
+        controller = sim_backend.controller(settings, driver, pantilt, on_tick=ticks)
         result = controller.track(iter(stream))
     assert result.targets == 3 and result.settled
     np.testing.assert_array_equal(result.target, points[2])
@@ -122,6 +129,8 @@ def test_track_follows_a_scripted_stream_smoothly_and_settles_on_the_last_target
     assert np.all(np.abs(velocity) <= speed_limit * 1.001)
     assert np.all(np.abs(accel) <= accel_limit * 1.05)
     assert result.stats.ticks >= len(stream)
+    if sim_backend.virtual:  # virtual time: a late plan is waited for without an overrun
+        assert result.stats.overruns == 0 and result.stats.skipped_ticks == 0
 
 
 SOLVED_IN: list[str] = []
@@ -136,16 +145,16 @@ class SpyPanTilt(PanTilt):
 
 
 def test_track_solves_off_the_tick_thread_and_aims_an_unreachable_target_at_the_best_angles(
-        instant_settings, make_controller):
+        sim_backend):
     # The clamped solve of an out-of-reach target takes tens of ms: not on the tick.
-    settings = instant_settings()
+    settings = sim_backend.settings
     base = pantilt_from_settings(settings)
     pantilt = SpyPanTilt(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)})
     target = np.array([0.0, 0.0, 5.0])  # overhead: beyond the tilt limit
     best_rad, best_error_rad = base.solve(target, near=np.zeros(2), clamp=True)
     SOLVED_IN.clear()
-    with driver_from_settings(settings, "sim") as driver:
-        controller = make_controller(settings, driver, pantilt)
+    with driver_from_settings(settings, sim_backend.link()) as driver:
+        controller = sim_backend.controller(settings, driver, pantilt)
         result = controller.track(iter([target]))
     assert SOLVED_IN and threading.main_thread().name not in SOLVED_IN
     assert result.settled
@@ -177,8 +186,8 @@ class OvershootMove:
 
 
 def test_a_tracking_move_that_overshoots_a_limit_is_clipped_and_stands_there(
-        instant_settings, make_controller, tick_recorder):
-    settings = instant_settings()
+        sim_backend, tick_recorder):
+    settings = sim_backend.settings
     pantilt = pantilt_from_settings(settings)
     upper_rad = settings.pan.max_rad
     goal_rad = np.array([upper_rad - math.radians(5.0), 0.0])
@@ -199,9 +208,9 @@ def test_a_tracking_move_that_overshoots_a_limit_is_clipped_and_stands_there(
     rotation = pantilt.forward(goal_rad[0], goal_rad[1])
     target = rotation[:3, 3] + 2.0 * rotation[:3, 0]
     ticks = tick_recorder()
-    with driver_from_settings(settings, "sim") as driver:
+    with driver_from_settings(settings, sim_backend.link()) as driver:
         driver.link.sim.clear_logs()
-        controller = make_controller(settings, driver, pantilt, on_tick=ticks)
+        controller = sim_backend.controller(settings, driver, pantilt, on_tick=ticks)
         controller.plan_move = lambda goal, start_rad, **_: OvershootMove(start_rad, goal, 1.0,
                                                                           bulge_rad)
         result = controller.track(iter([target]))
