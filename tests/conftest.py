@@ -9,6 +9,8 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 import os
+import subprocess
+import sys
 import textwrap
 import time
 from collections.abc import Callable, Iterator
@@ -20,6 +22,7 @@ import pytest
 from boresight import config, dynamixel, unit
 from boresight.sim import VirtualBus
 from boresight.sim.inprocess import FakeClock, InProcessBus
+from boresight.telemetry import read_tick_log
 
 
 def _open_ttys() -> set[str]:
@@ -368,3 +371,83 @@ def write_script(tmp_path):
         return path
 
     return write
+
+
+# -- the CLI in its own process, and the checks of a run's report -----------------------------
+
+def _cli_argv(*args: str) -> list[str]:
+    """The command line of ``boresight *args`` in this interpreter (and this checkout)."""
+    return [sys.executable, "-m", "boresight.cli", *args]
+
+
+@pytest.fixture(scope="session")
+def cli_argv():
+    """``cli_argv(*args)``: the command line of ``boresight *args`` in this interpreter."""
+    return _cli_argv
+
+
+@pytest.fixture(scope="module")
+def selected_params(request):
+    """``selected_params(argname)``: the values of parameter ``argname`` of the tests
+    selected to run in the requesting module, in order (so a module fixture starts only
+    what a selected test needs)."""
+    def values(argname: str) -> list:
+        found = []
+        for item in request.session.items:
+            params = item.callspec.params if hasattr(item, "callspec") else {}
+            if item.module is request.module and argname in params:
+                found.append(params[argname])
+        return found
+
+    return values
+
+
+@pytest.fixture(scope="module")
+def background_cli() -> Iterator[Callable[..., subprocess.Popen]]:
+    """``start(*args, cwd=None)``: ``boresight *args`` running in its own process, output
+    piped, while the module's other tests go on (a test waits with ``communicate``); the
+    module's teardown kills what no test waited for.
+
+    Started by a module fixture, the processes are children before any test's leak
+    check begins, so the test that reaps one is not blamed for it."""
+    started: list[subprocess.Popen] = []
+
+    def start(*args: str, cwd=None) -> subprocess.Popen:
+        process = subprocess.Popen(_cli_argv(*args), cwd=cwd, stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True)
+        started.append(process)
+        return process
+
+    yield start
+    for process in started:
+        if process.poll() is None:
+            process.kill()
+        process.communicate()
+
+
+#: Keys of the JSON ``boresight run --json`` prints after a run.
+RUN_REPORT_KEYS = ("steps", "duration_s", "max_pointing_error_deg", "ticks", "overruns",
+                   "max_tracking_error_deg", "planned_duration_s", "jitter_p99_ms")
+
+
+def _check_run_report(data: dict, log: str, plot: str | None = None, cwd: Path = Path()) -> None:
+    """Assert what a scripted run in real time must have done, from its JSON report: it
+    settled, pointed within 0.2 deg, logged one row per tick to ``log``, ran at least
+    0.9 of its planned time, and drew ``plot`` (paths as given, relative to ``cwd``)."""
+    for key in RUN_REPORT_KEYS:
+        assert key in data, key
+    assert data["settled"] is True
+    assert data["max_pointing_error_deg"] < 0.2
+    assert data["log"] == log
+    assert len(read_tick_log(cwd / log)["t_s"]) == data["ticks"]
+    assert data["duration_s"] >= 0.9 * data["planned_duration_s"]
+    if plot is not None:
+        assert data["plot"] == plot
+        assert (cwd / plot).read_bytes().startswith(b"\x89PNG")
+
+
+@pytest.fixture
+def check_run_report():
+    """``check_run_report(data, log, plot=None, cwd=Path())``: the checks of a scripted
+    run's JSON report (:func:`_check_run_report`)."""
+    return _check_run_report

@@ -1,4 +1,9 @@
-"""``boresight run`` and its example scripts, through ``cli.main``, on the virtual bus."""
+"""``boresight run`` and its example scripts, through ``cli.main``, on the virtual bus.
+
+Each example runs in real time once in the suite: those a ```sh block of the README
+runs in ``test_readme.py``, the others here, each in its own process started when the
+module begins, checked at its end (their seconds pass while the other tests run).
+"""
 
 from __future__ import annotations
 
@@ -16,8 +21,6 @@ from boresight.telemetry import read_tick_log
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
-# Each example runs in real time once in the suite: those a ```sh block of the
-# README runs (test_readme runs those commands) there, the others here.
 README_RUNS = {name for block in re.findall(r"```sh\n(.*?)```", (ROOT / "README.md").read_text(),
                                             flags=re.S)
                for name in re.findall(r"^boresight run config/trajectories/(\w+)\.toml"
@@ -39,6 +42,21 @@ def instant_config(tmp_path_factory):
     path = tmp_path_factory.mktemp("config") / "instant.toml"
     path.write_text(text.replace('timing = "realistic"', 'timing = "instant"'))
     return str(path)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def example_runs(instant_config, tmp_path_factory, background_cli, selected_params):
+    """The selected examples run here, started as the module begins, by script:
+    ``(process, log, plot)`` (plot None without matplotlib)."""
+    runs = {}
+    for example in dict.fromkeys(selected_params("run_here")):
+        folder = tmp_path_factory.mktemp(example.stem)
+        log, plot = str(folder / "ticks.csv"), str(folder / "ticks.png")
+        argv = ["run", str(example), "--config", instant_config, "--log", log, "--json"]
+        if HAVE_MATPLOTLIB:
+            argv += ["--plot", plot]
+        runs[example] = (background_cli(*argv), log, plot if HAVE_MATPLOTLIB else None)
+    return runs
 
 
 class Terminal(io.StringIO):
@@ -64,29 +82,6 @@ def test_every_example_dry_runs(example, capsys):
     data = json.loads(capsys.readouterr().out)
     assert data["steps"] >= 3 and data["duration_s"] > 0
     assert data["start_pan_deg"] == 0.0 and data["start_tilt_deg"] == 0.0
-
-
-@pytest.mark.parametrize("example", RUN_HERE, ids=[p.stem for p in RUN_HERE])
-def test_an_example_runs_on_the_virtual_bus_and_writes_its_log(example, instant_config,
-                                                              tmp_path, capsys):
-    log = tmp_path / "ticks.csv"
-    argv = ["run", str(example), "--config", instant_config, "--log", str(log), "--json"]
-    if HAVE_MATPLOTLIB:
-        argv += ["--plot", str(tmp_path / "ticks.png")]
-    assert cli.main(argv) == 0
-    out = capsys.readouterr().out
-    data = json.loads(out)  # exactly one JSON object, no progress on a pipe
-    for key in ("steps", "duration_s", "max_pointing_error_deg", "ticks", "overruns",
-                "max_tracking_error_deg", "planned_duration_s", "jitter_p99_ms"):
-        assert key in data, key
-    assert data["settled"] is True
-    assert data["max_pointing_error_deg"] < 0.2
-    assert data["log"] == str(log)
-    ticks = read_tick_log(log)
-    assert len(ticks["t_s"]) == data["ticks"]
-    assert data["duration_s"] >= 0.9 * data["planned_duration_s"]
-    if HAVE_MATPLOTLIB:
-        assert (tmp_path / "ticks.png").read_bytes().startswith(b"\x89PNG")
 
 
 def test_run_text_output(instant_config, tmp_path, capsys):
@@ -218,3 +213,14 @@ def test_a_move_that_does_not_settle_exits_1(tmp_path, capsys):
     captured = capsys.readouterr()
     assert json.loads(captured.out)["settled"] is False
     assert captured.err.startswith("boresight run: a move did not settle within 0 s")
+
+
+# Last, so that the examples started with the module have run meanwhile.
+@pytest.mark.parametrize("run_here", RUN_HERE, ids=[p.stem for p in RUN_HERE])
+def test_an_example_runs_on_the_virtual_bus_and_writes_its_log(run_here, example_runs,
+                                                              check_run_report):
+    process, log, plot = example_runs[run_here]
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 0, err
+    data = json.loads(out)  # exactly one JSON object, no progress on a pipe
+    check_run_report(data, log, plot)
