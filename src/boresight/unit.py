@@ -164,8 +164,9 @@ def driver_options_from_settings(settings: config.Settings) -> dynamixel.DriverO
 @contextlib.contextmanager
 def bus_from_settings(settings: config.Settings,
                       port: str | dynamixel.PortLink | None = None) -> Iterator[dynamixel.Bus]:
-    """An open :class:`dynamixel.Bus` on ``port`` (default ``settings.bus.port``), for
-    verbs that address servos one by one (``scan``, ``reboot``)."""
+    """An open :class:`dynamixel.Bus` on ``port`` (as :func:`open_transport` takes it;
+    default ``settings.bus.port``), for verbs that address servos one by one (``scan``,
+    ``reboot``)."""
     with open_transport(settings, port) as transport, \
             dynamixel.Bus(transport, settings.bus.baud,
                           retry_budget=settings.bus.retries) as bus:
@@ -173,12 +174,13 @@ def bus_from_settings(settings: config.Settings,
 
 
 @contextlib.contextmanager
-def driver_from_settings(settings: config.Settings, port: str | dynamixel.PortLink | None = None,
-                         *,
+def driver_from_settings(settings: config.Settings,
+                         port: str | dynamixel.PortLink | None = None, *,
                          configure: bool = True) -> Iterator[dynamixel.Driver]:
     """An entered :class:`dynamixel.Driver` for the joints of ``settings`` on ``port``
-    (default ``settings.bus.port``); its :attr:`~dynamixel.Driver.link` is the
-    :class:`Transport` (``driver.link.sim``: the virtual bus the root started).
+    (as :func:`open_transport` takes it; default ``settings.bus.port``); its
+    :attr:`~dynamixel.Driver.link` is the transport (``driver.link.sim``: the virtual
+    bus behind it).
 
     ``configure`` as for :class:`dynamixel.Driver`. On exit the driver applies its
     torque policy and closes, then the transport closes.
