@@ -1,22 +1,28 @@
-"""Benchmark of the fixed-tick controller on the virtual bus (issue 5, "Done when").
+"""Benchmark of the fixed-tick controller on the virtual bus (issues 5 and 9, "Done when").
 
 On the packaged unit (two XL430-W250 at 1 Mbps, ``realistic`` wire timing)
-through the real driver, SDK and pty, it measures:
+through the real driver and SDK, over each transport in turn (the pty of the
+virtual bus in its own process, port ``sim``; the in-process bus on the real
+clock, port ``inprocess``), the same code measures:
 
 1. the wire-time ceiling of one tick's packets (Sync Write of both goals, plus
    the (Fast) Sync Read of the present state and its reply, return delay
    included) as a tick rate, computed from the very packets a tick sent;
 2. the highest *sustained* tick rate (at most 1 % of ticks overrun), found by
    free-running the loop and then stepping the rate down from there, and its
-   ratio to that ceiling (target >= 0.8);
-3. tick jitter (lateness of a tick's start after its deadline) p50/p99/max at
+   ratio to that ceiling (target >= 0.8 on the pty, >= 0.9 in process);
+3. the free-running loop against the driver's own back-to-back cycle
+   (write_goals + read_present, no controller), and in process against the
+   bare SDK cycle's ratio to its own ceiling (``bench_inprocess.py``).
+
+Then, on the pty:
+
+4. tick jitter (lateness of a tick's start after its deadline) p50/p99/max at
    100 Hz and 500 Hz (target p99 <= 1 ms), next to the baseline of the bare
    scheduler with no bus in the same run;
-4. the controller's own CPU time per tick beyond the driver/SDK calls (which
+5. the controller's own CPU time per tick beyond the driver/SDK calls (which
    are timed by a delegating wrapper around the real driver).
 
-The free-running loop is also compared with the driver's own back-to-back
-cycle (write_goals + read_present, no controller) measured in the same run.
 Each measurement is repeated (``--repeat``) and the best kept.
 
 The machine is shared: the load average is printed with the figures, and
@@ -36,6 +42,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_inprocess import measure_inprocess
 
 from boresight import config
 from boresight.codes import Instruction
@@ -49,6 +56,10 @@ from boresight.unit import controller_from_settings, driver_from_settings, panti
 FREE_RUN_HZ = 100_000.0  # far above any reachable rate: every tick runs back to back
 SUSTAINED_OVERRUN_FRACTION = 0.01
 RATE_STEPS = (1.0, 0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.6, 0.5, 0.4, 0.3)
+#: The transports measured, by report key: the port name the root resolves.
+TRANSPORT_PORTS = {"pty": "sim", "inprocess": "inprocess"}
+#: Target of the sustained rate's ratio to the wire ceiling, by transport.
+SUSTAINED_TARGETS = {"pty": 0.8, "inprocess": 0.9}
 
 
 class TimedDriver:
@@ -85,14 +96,15 @@ def packaged_settings(timing: str = "realistic", rate_hz: float = 100.0) -> conf
         controller=dataclasses.replace(settings.controller, rate_hz=rate_hz))
 
 
-def run_rate(timing: str, rate_hz: float, seconds: float):
-    """Open the unit and stream a sweep of about ``seconds`` at ``rate_hz``.
+def run_rate(port: str, timing: str, rate_hz: float, seconds: float):
+    """Open the unit on ``port`` (``sim``, ``inprocess``) and stream a sweep of about
+    ``seconds`` at ``rate_hz``.
 
     Returns (loop stats, the timed driver, wire time of one tick's packets s, wall s).
     """
     settings = packaged_settings(timing, rate_hz)
     pantilt = pantilt_from_settings(settings)
-    with driver_from_settings(settings, "sim") as driver:
+    with driver_from_settings(settings, port) as driver:
         controller_from_settings(settings, driver, pantilt).move_to(np.radians([-60.0, -30.0]))
         timed = TimedDriver(driver)
         controller = controller_from_settings(settings, timed, pantilt)
@@ -132,11 +144,11 @@ def bare_jitter(rate_hz: float, seconds: float) -> np.ndarray:
     return np.frombuffer(ticker.jitter_s, dtype=float)
 
 
-def driver_cycles_per_s(seconds: float) -> float:
-    """Back-to-back driver cycles (write_goals + read_present of a sweep), no
-    controller: the baseline the free-running loop is compared with."""
+def driver_cycles_per_s(port: str, seconds: float) -> float:
+    """Back-to-back driver cycles (write_goals + read_present of a sweep) on ``port``,
+    no controller: the baseline the free-running loop is compared with."""
     settings = packaged_settings("realistic")
-    with driver_from_settings(settings, "sim") as driver:
+    with driver_from_settings(settings, port) as driver:
         count = max(1, int(seconds * 1000))
         sweep_rad = np.linspace(np.radians([-60.0, -30.0]), np.radians([60.0, 30.0]), count)
         driver.write_goals(sweep_rad[0])
@@ -165,6 +177,33 @@ def best(runs, key):
     return min(runs, key=key)
 
 
+def measure_transport(port: str, seconds: float, repeat: int) -> dict:
+    """Free run (against the driver's own back-to-back cycle), then step the rate down
+    from the free-run rate until at most 1 % of ticks overrun, on ``port``."""
+    figures: dict = {"port": port, "load_average": os.getloadavg()[0]}
+    free_runs = [run_rate(port, "realistic", FREE_RUN_HZ, seconds) for _ in range(repeat)]
+    free, _, ceiling_s, wall_s = best(free_runs, key=lambda r: r[3] / r[0].ticks)
+    free_hz = free.ticks / wall_s
+    figures["wire_time_per_tick_us"] = ceiling_s * 1e6
+    figures["wire_ceiling_hz"] = 1.0 / ceiling_s
+    figures["free_run_hz"] = free_hz
+    figures["free_run_vs_ceiling"] = free_hz * ceiling_s
+    figures["driver_cycles_per_s"] = max(driver_cycles_per_s(port, seconds)
+                                         for _ in range(repeat))
+    figures["free_run_vs_driver_cycle"] = free_hz / figures["driver_cycles_per_s"]
+    figures["rates_tried"] = []
+    for factor in RATE_STEPS:
+        rate_hz = math.floor(free_hz * factor)
+        stats = best([run_rate(port, "realistic", rate_hz, seconds)[0] for _ in range(repeat)],
+                     key=lambda st: st.overruns / max(st.ticks, 1))
+        figures["rates_tried"].append([rate_hz, stats.overruns, stats.ticks])
+        if stats.overruns <= SUSTAINED_OVERRUN_FRACTION * stats.ticks:
+            figures["sustained_hz"] = rate_hz
+            figures["sustained_vs_ceiling"] = rate_hz * ceiling_s
+            break
+    return figures
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=2.0, help="length of each run, s")
@@ -181,36 +220,23 @@ def main() -> None:
     report: dict = {"load_average_start": os.getloadavg()[0],
                     "niceness": os.getpriority(os.PRIO_PROCESS, 0)}
 
-    # 1-2: free run (against the driver's own back-to-back cycle), then step the
-    # rate down from the free-run rate until at most 1 % of ticks overrun.
-    free_runs = [run_rate("realistic", FREE_RUN_HZ, seconds) for _ in range(repeat)]
-    free, _, ceiling_s, wall_s = best(free_runs, key=lambda r: r[3] / r[0].ticks)
-    free_hz = free.ticks / wall_s
-    report["wire_time_per_tick_us"] = ceiling_s * 1e6
-    report["wire_ceiling_hz"] = 1.0 / ceiling_s
-    report["free_run_hz"] = free_hz
-    report["driver_cycles_per_s"] = max(driver_cycles_per_s(seconds) for _ in range(repeat))
-    report["free_run_vs_driver_cycle"] = free_hz / report["driver_cycles_per_s"]
-    report["rates_tried"] = []
-    for factor in RATE_STEPS:
-        rate_hz = math.floor(free_hz * factor)
-        stats = best([run_rate("realistic", rate_hz, seconds)[0] for _ in range(repeat)],
-                     key=lambda st: st.overruns / max(st.ticks, 1))
-        report["rates_tried"].append([rate_hz, stats.overruns, stats.ticks])
-        if stats.overruns <= SUSTAINED_OVERRUN_FRACTION * stats.ticks:
-            report["sustained_hz"] = rate_hz
-            report["sustained_vs_ceiling"] = rate_hz * ceiling_s
-            break
-    instant_runs = [run_rate("instant", FREE_RUN_HZ, seconds) for _ in range(repeat)]
-    report["free_run_instant_timing_hz"] = max(r[0].ticks / r[3] for r in instant_runs)
+    # 1-3: each transport, the same measurements; in process also the bare SDK cycle.
+    for key, port in TRANSPORT_PORTS.items():
+        report[key] = measure_transport(port, seconds, repeat)
+    report["pty"]["free_run_instant_timing_hz"] = max(
+        r[0].ticks / r[3] for r in (run_rate("sim", "instant", FREE_RUN_HZ, seconds)
+                                    for _ in range(repeat)))
+    sdk_cycle = measure_inprocess(repeat=repeat)
+    report["inprocess"]["sdk_cycle_vs_its_ceiling"] = sdk_cycle["inprocess_vs_ceiling"]
+    report["inprocess"]["sdk_cycle_failures"] = sdk_cycle["inprocess_failures"]
 
-    # 3-4: jitter at 100 and 500 Hz against the bare scheduler, and the CPU time
-    # of a tick's work beyond the driver calls (timed by the wrapper).
+    # 4-5: jitter at 100 and 500 Hz against the bare scheduler, and the CPU time
+    # of a tick's work beyond the driver calls (timed by the wrapper), on the pty.
     for rate_hz in (100.0, 500.0):
         key = f"{rate_hz:g}hz"
         baseline = best([bare_jitter(rate_hz, seconds) for _ in range(repeat)],
                         key=lambda j: np.percentile(j, 99))
-        stats, timed, _, _ = best([run_rate("realistic", rate_hz, max(seconds, 3.0))
+        stats, timed, _, _ = best([run_rate("sim", "realistic", rate_hz, max(seconds, 3.0))
                                    for _ in range(repeat)], key=lambda r: r[0].jitter_p99_s)
         report[f"jitter_p50_ms_{key}"] = stats.jitter_p50_s * 1e3
         report[f"jitter_p99_ms_{key}"] = stats.jitter_p99_s * 1e3
@@ -234,20 +260,13 @@ def print_report(report: dict) -> None:
     print(f"load average (1 min): {report['load_average_start']:.2f} at start, "
           f"{report['load_average_end']:.2f} at end ({os.cpu_count()} CPUs); "
           f"niceness {report['niceness']}")
-    print(f"wire time of one tick's packets: {report['wire_time_per_tick_us']:.0f} us "
-          f"-> ceiling {report['wire_ceiling_hz']:.0f} Hz")
-    print(f"free run: {report['free_run_hz']:.0f} ticks/s = "
-          f"{report['free_run_vs_driver_cycle']:.2f} x the driver's back-to-back cycle "
-          f"({report['driver_cycles_per_s']:.0f}/s); instant timing "
-          f"{report['free_run_instant_timing_hz']:.0f} ticks/s")
-    tried = ", ".join(f"{rate} Hz {overruns}/{ticks}"
-                      for rate, overruns, ticks in report["rates_tried"])
-    print(f"rates tried (overruns/ticks): {tried}")
-    if "sustained_hz" in report:
-        print(f"highest sustained rate (<= 1 % overruns): {report['sustained_hz']} Hz = "
-              f"{report['sustained_vs_ceiling']:.2f} x the wire ceiling (target >= 0.8)")
-    else:
-        print("highest sustained rate: none of the rates tried held (machine too loaded?)")
+    for key, figures in ((key, report[key]) for key in TRANSPORT_PORTS):
+        print_transport(key, figures)
+    sdk = report["inprocess"]
+    print(f"  the bare SDK cycle in process: {sdk['sdk_cycle_vs_its_ceiling']:.2f} x its own "
+          f"wire ceiling ({sdk['sdk_cycle_failures']} failed transfers)")
+    print(f"pty, instant timing: free run {report['pty']['free_run_instant_timing_hz']:.0f} "
+          f"ticks/s")
     for key in ("100hz", "500hz"):
         overruns, ticks = report[f"overruns_{key}"]
         print(f"jitter at {key[:-2]} Hz: p50 {report[f'jitter_p50_ms_{key}']:.3f} ms, p99 "
@@ -258,6 +277,27 @@ def print_report(report: dict) -> None:
               f"{report[f'driver_cpu_per_tick_us_{key}']:.0f} us, controller own "
               f"{report[f'own_cpu_per_tick_us_{key}']:.0f} us")
     print(f"a CSV log row (--log) adds {report['log_row_cpu_us']:.1f} us of CPU per tick")
+
+
+def print_transport(key: str, figures: dict) -> None:
+    """One transport's rate figures for people."""
+    print(f"{key} (port {figures['port']}, load average {figures['load_average']:.2f} at its "
+          f"start):")
+    print(f"  wire time of one tick's packets: {figures['wire_time_per_tick_us']:.0f} us "
+          f"-> ceiling {figures['wire_ceiling_hz']:.0f} Hz")
+    print(f"  free run: {figures['free_run_hz']:.0f} ticks/s = "
+          f"{figures['free_run_vs_ceiling']:.2f} x the ceiling, "
+          f"{figures['free_run_vs_driver_cycle']:.2f} x the driver's back-to-back cycle "
+          f"({figures['driver_cycles_per_s']:.0f}/s)")
+    tried = ", ".join(f"{rate} Hz {overruns}/{ticks}"
+                      for rate, overruns, ticks in figures["rates_tried"])
+    print(f"  rates tried (overruns/ticks): {tried}")
+    if "sustained_hz" in figures:
+        print(f"  highest sustained rate (<= 1 % overruns): {figures['sustained_hz']} Hz = "
+              f"{figures['sustained_vs_ceiling']:.2f} x the wire ceiling "
+              f"(target >= {SUSTAINED_TARGETS[key]})")
+    else:
+        print("  highest sustained rate: none of the rates tried held (machine too loaded?)")
 
 
 if __name__ == "__main__":
