@@ -7,8 +7,11 @@ of units, scripts, clocks and tick hooks the driver, loop and script tests share
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import multiprocessing
 import os
+import re
+import shlex
 import subprocess
 import sys
 import textwrap
@@ -373,11 +376,66 @@ def write_script(tmp_path):
     return write
 
 
-# -- the CLI in its own process, and the checks of a run's report -----------------------------
+# -- the CLI, the README's commands and the example scripts ----------------------------------
+#
+# Each example script runs in real time once in the suite, in its own process started
+# as the session begins (its seconds pass while other tests run): those a ```sh block of
+# the README runs with the README's command (test_readme checks them), the others on the
+# default unit in instant timing (test_cli_run checks them).
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
+HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
+
 
 def _cli_argv(*args: str) -> list[str]:
     """The command line of ``boresight *args`` in this interpreter (and this checkout)."""
     return [sys.executable, "-m", "boresight.cli", *args]
+
+
+def readme_commands() -> list[str]:
+    """The ``boresight ...`` lines of the README's ```sh blocks, in order."""
+    commands = []
+    for block in re.findall(r"```sh\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S):
+        for line in block.splitlines():
+            line = line.split(" #")[0].strip()
+            if line.startswith("boresight "):
+                commands.append(line)
+    return commands
+
+
+def is_scripted_run(command: str) -> bool:
+    """Whether a README command runs a script in real time."""
+    return command.startswith("boresight run ") and "--dry-run" not in command
+
+
+def readme_run(command: str) -> tuple[list[str], str, str | None]:
+    """A README scripted run's arguments with ``--json`` and a ``--log``
+    (``<script>.csv``) added where missing (so the run can be checked from its report),
+    its log and its plot (None without ``--plot``)."""
+    args = shlex.split(command)[1:]
+    if "--json" not in args:
+        args.append("--json")
+    if "--log" not in args:
+        args += ["--log", f"{Path(args[1]).stem}.csv"]
+    plot = args[args.index("--plot") + 1] if "--plot" in args else None
+    return args, args[args.index("--log") + 1], plot
+
+
+def _readme_run_stems() -> set[str]:
+    return {Path(readme_run(c)[0][1]).stem for c in readme_commands() if is_scripted_run(c)}
+
+
+def pytest_generate_tests(metafunc):
+    """Parametrize ``readme_command`` (each README command, in order), ``example`` (each
+    example script) and ``example_here`` (each example the README does not run)."""
+    if "readme_command" in metafunc.fixturenames:
+        metafunc.parametrize("readme_command", readme_commands())
+    if "example" in metafunc.fixturenames:
+        metafunc.parametrize("example", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+    if "example_here" in metafunc.fixturenames:
+        here = [p for p in EXAMPLES if p.stem not in _readme_run_stems()]
+        metafunc.parametrize("example_here", here, ids=[p.stem for p in here])
 
 
 @pytest.fixture(scope="session")
@@ -386,43 +444,83 @@ def cli_argv():
     return _cli_argv
 
 
-@pytest.fixture(scope="module")
-def selected_params(request):
-    """``selected_params(argname)``: the values of parameter ``argname`` of the tests
-    selected to run in the requesting module, in order (so a module fixture starts only
-    what a selected test needs)."""
-    def values(argname: str) -> list:
-        found = []
-        for item in request.session.items:
-            params = item.callspec.params if hasattr(item, "callspec") else {}
-            if item.module is request.module and argname in params:
-                found.append(params[argname])
-        return found
-
-    return values
+@pytest.fixture(scope="session")
+def example_scripts() -> list[Path]:
+    """Every example script (``config/trajectories/*.toml``)."""
+    return EXAMPLES
 
 
-@pytest.fixture(scope="module")
-def background_cli() -> Iterator[Callable[..., subprocess.Popen]]:
-    """``start(*args, cwd=None)``: ``boresight *args`` running in its own process, output
-    piped, while the module's other tests go on (a test waits with ``communicate``); the
-    module's teardown kills what no test waited for.
+@pytest.fixture(scope="session")
+def readme_run_stems() -> set[str]:
+    """The example scripts a README command runs (by stem)."""
+    return _readme_run_stems()
 
-    Started by a module fixture, the processes are children before any test's leak
-    check begins, so the test that reaps one is not blamed for it."""
-    started: list[subprocess.Popen] = []
 
-    def start(*args: str, cwd=None) -> subprocess.Popen:
-        process = subprocess.Popen(_cli_argv(*args), cwd=cwd, stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, text=True)
-        started.append(process)
-        return process
+@pytest.fixture(scope="session")
+def instant_config(tmp_path_factory) -> str:
+    """The default unit as a file, with the virtual bus in instant timing (no wire time)."""
+    text = config.resolve_path(None).read_text()
+    assert 'timing = "realistic"' in text
+    path = tmp_path_factory.mktemp("config") / "instant.toml"
+    path.write_text(text.replace('timing = "realistic"', 'timing = "instant"'))
+    return str(path)
 
-    yield start
-    for process in started:
-        if process.poll() is None:
-            process.kill()
-        process.communicate()
+
+@pytest.fixture(scope="session")
+def readme_folder(tmp_path_factory) -> Path:
+    """One scratch folder for all README commands, in order, as a user would run them
+    (a later command may read a log an earlier one wrote); it sees the repository's
+    config/, and what the commands write lands in it."""
+    folder = tmp_path_factory.mktemp("readme")
+    (folder / "config").symlink_to(ROOT / "config")
+    return folder
+
+
+class BackgroundRun:
+    """A scripted run in its own process: ``boresight *args`` in ``cwd``, output piped,
+    writing ``log`` (and ``plot``, None for none; paths as given, relative to ``cwd``)."""
+
+    def __init__(self, args: list[str], log: str, plot: str | None, cwd: Path):
+        self.log, self.plot, self.cwd = log, plot, cwd
+        self.process = subprocess.Popen(_cli_argv(*args), cwd=cwd, stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, text=True)
+        self._output: tuple[str, str] | None = None
+
+    def output(self, timeout_s: float = 120.0) -> tuple[int, str, str]:
+        """Wait for the run to end: ``(exit code, stdout, stderr)``."""
+        if self._output is None:
+            self._output = self.process.communicate(timeout=timeout_s)
+        return (self.process.returncode, *self._output)
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+        self.output()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def example_runs(request, tmp_path_factory, instant_config, readme_folder) -> Iterator[dict]:
+    """The selected tests' example runs, started as the session begins (so they are
+    children before any test's leak check starts): by README command, and by the path
+    of each example the README does not run; the session's end kills what is left."""
+    selected = {"readme_command": set(), "example_here": set()}
+    for item in request.session.items:
+        params = item.callspec.params if hasattr(item, "callspec") else {}
+        for name, values in selected.items():
+            if name in params:
+                values.add(params[name])
+    runs: dict = {}
+    for command in filter(is_scripted_run, selected["readme_command"]):
+        runs[command] = BackgroundRun(*readme_run(command), cwd=readme_folder)
+    for example in selected["example_here"]:
+        folder = tmp_path_factory.mktemp(example.stem)
+        args = ["run", str(example), "--config", instant_config, "--log", "ticks.csv", "--json"]
+        plot = "ticks.png" if HAVE_MATPLOTLIB else None
+        runs[example] = BackgroundRun(args + (["--plot", plot] if plot else []), "ticks.csv",
+                                      plot, cwd=folder)
+    yield runs
+    for run in runs.values():
+        run.stop()
 
 
 #: Keys of the JSON ``boresight run --json`` prints after a run.

@@ -1,62 +1,19 @@
 """``boresight run`` and its example scripts, through ``cli.main``, on the virtual bus.
 
-Each example runs in real time once in the suite: those a ```sh block of the README
-runs in ``test_readme.py``, the others here, each in its own process started when the
-module begins, checked at its end (their seconds pass while the other tests run).
+Each example runs in real time once in the suite, from the session's start (conftest's
+``example_runs``): those a ```sh block of the README runs are checked in
+``test_readme.py``, the others here.
 """
 
 from __future__ import annotations
 
 import io
 import json
-import re
-from pathlib import Path
-
-import pytest
 
 import boresight.dynamixel
 from boresight import cli, config
 from boresight.commands import run as run_command
 from boresight.telemetry import read_tick_log
-
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
-README_RUNS = {name for block in re.findall(r"```sh\n(.*?)```", (ROOT / "README.md").read_text(),
-                                            flags=re.S)
-               for name in re.findall(r"^boresight run config/trajectories/(\w+)\.toml"
-                                      r"(?!.*--dry-run)", block, flags=re.M)}
-RUN_HERE = [p for p in EXAMPLES if p.stem not in README_RUNS]
-
-try:
-    import matplotlib  # noqa: F401
-    HAVE_MATPLOTLIB = True
-except ImportError:
-    HAVE_MATPLOTLIB = False
-
-
-@pytest.fixture(scope="module")
-def instant_config(tmp_path_factory):
-    """The default unit with the virtual bus in instant timing (no wire time)."""
-    text = config.resolve_path(None).read_text()
-    assert 'timing = "realistic"' in text
-    path = tmp_path_factory.mktemp("config") / "instant.toml"
-    path.write_text(text.replace('timing = "realistic"', 'timing = "instant"'))
-    return str(path)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def example_runs(instant_config, tmp_path_factory, background_cli, selected_params):
-    """The selected examples run here, started as the module begins, by script:
-    ``(process, log, plot)`` (plot None without matplotlib)."""
-    runs = {}
-    for example in dict.fromkeys(selected_params("run_here")):
-        folder = tmp_path_factory.mktemp(example.stem)
-        log, plot = str(folder / "ticks.csv"), str(folder / "ticks.png")
-        argv = ["run", str(example), "--config", instant_config, "--log", log, "--json"]
-        if HAVE_MATPLOTLIB:
-            argv += ["--plot", plot]
-        runs[example] = (background_cli(*argv), log, plot if HAVE_MATPLOTLIB else None)
-    return runs
 
 
 class Terminal(io.StringIO):
@@ -66,14 +23,14 @@ class Terminal(io.StringIO):
         return True
 
 
-def test_the_examples_are_there_and_the_readme_runs_some_of_them():
-    stems = {p.stem for p in EXAMPLES}
+def test_the_examples_are_there_and_the_readme_runs_some_of_them(example_scripts,
+                                                                 readme_run_stems):
+    stems = {p.stem for p in example_scripts}
     assert stems >= {"survey", "circle", "figure_eight"}
     # Real examples, and not all of them: the run checks below need one here.
-    assert README_RUNS and stems > README_RUNS
+    assert readme_run_stems and stems > readme_run_stems
 
 
-@pytest.mark.parametrize("example", EXAMPLES, ids=[p.stem for p in EXAMPLES])
 def test_every_example_dry_runs(example, capsys):
     assert cli.main(["run", str(example), "--dry-run"]) == 0
     text = capsys.readouterr().out
@@ -215,12 +172,11 @@ def test_a_move_that_does_not_settle_exits_1(tmp_path, capsys):
     assert captured.err.startswith("boresight run: a move did not settle within 0 s")
 
 
-# Last, so that the examples started with the module have run meanwhile.
-@pytest.mark.parametrize("run_here", RUN_HERE, ids=[p.stem for p in RUN_HERE])
-def test_an_example_runs_on_the_virtual_bus_and_writes_its_log(run_here, example_runs,
+
+def test_an_example_runs_on_the_virtual_bus_and_writes_its_log(example_here, example_runs,
                                                               check_run_report):
-    process, log, plot = example_runs[run_here]
-    out, err = process.communicate(timeout=120)
-    assert process.returncode == 0, err
+    run = example_runs[example_here]
+    returncode, out, err = run.output()
+    assert returncode == 0, err
     data = json.loads(out)  # exactly one JSON object, no progress on a pipe
-    check_run_report(data, log, plot)
+    check_run_report(data, run.log, run.plot, cwd=run.cwd)
