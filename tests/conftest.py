@@ -1,21 +1,31 @@
 """Suite-wide fixtures: every test must close the ports and processes it opened; one
-test runs on every backend (the in-process bus, the pty bus, hardware)."""
+test runs on every backend (``backend``: the in-process bus on a fake clock, the pty bus,
+hardware; ``sim_backend``: the two simulators), each a :class:`Backend` that starts the
+unit, links the driver to it, runs the loop on its clock and waits on it; the factories
+of units, scripts, clocks and tick hooks the driver, loop and script tests share."""
 
 from __future__ import annotations
 
+import dataclasses
+import importlib.util
 import multiprocessing
 import os
+import re
+import shlex
+import subprocess
+import sys
+import textwrap
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from pathlib import Path
 
-import dynamixel_sdk as sdk
+import numpy as np
 import pytest
-import serial
 
-from boresight import config
+from boresight import config, dynamixel, unit
 from boresight.sim import VirtualBus
 from boresight.sim.inprocess import FakeClock, InProcessBus
+from boresight.telemetry import read_tick_log
 
 
 def _open_ttys() -> set[str]:
@@ -98,52 +108,26 @@ def no_leaked_ports_or_processes():
 
 # -- one test, every backend (python-can's Back2BackTestCase pattern) ---------------------
 
-class HookedPortHandler(sdk.PortHandler):
-    """The SDK's port handler with the driver's two hooks: ``open_serial`` opens the
-    port (default ``serial.Serial``), ``clock_s`` is its clock (default the SDK's);
-    a reply may take ``reply_margin_ms`` past its wire time."""
-
-    def __init__(self, port_name: str, reply_margin_ms: float, *,
-                 open_serial: Callable[..., serial.SerialBase] | None = None,
-                 clock_s: Callable[[], float] | None = None):
-        super().__init__(port_name)
-        self.reply_margin_ms = reply_margin_ms
-        self.open_serial = open_serial or serial.Serial
-        self.clock_s = clock_s
-
-    def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 - the SDK's names
-        if self.is_open:
-            self.closePort()
-        self.ser = self.open_serial(port=self.port_name, baudrate=self.baudrate, bytesize=8,
-                                    timeout=0)
-        self.is_open = True
-        self.ser.reset_input_buffer()
-        self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
-        return True
-
-    def getCurrentTime(self) -> float:  # noqa: N802
-        return super().getCurrentTime() if self.clock_s is None else self.clock_s() * 1000.0
-
-    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802
-        self.packet_start_time = self.getCurrentTime()
-        self.packet_timeout = self.tx_time_per_byte * packet_length + self.reply_margin_ms
-
-
 #: Reply allowance of the SDK ports tests open, ms: generous, so a descheduled client
 #: on a loaded machine never misses a reply that is there (a lost one costs this long).
 TEST_REPLY_MARGIN_MS = 100.0
 
+#: Where an in-process bus's fake clock starts, s: far from 0, so that a deadline
+#: ``now + (deadline - now)`` the loop sleeps to lands exactly on it.
+FAKE_CLOCK_START_S = 1000.0
+
 
 @pytest.fixture
-def open_sdk_port() -> Iterator[Callable[..., HookedPortHandler]]:
+def open_sdk_port() -> Iterator[Callable[..., dynamixel.PortHandler]]:
     """``open_sdk_port(port_name, baud=1_000_000, *, open_serial=None, clock_s=None,
-    reply_margin_ms=TEST_REPLY_MARGIN_MS)``: an SDK port handler, open; the fixture
-    closes whatever the test left open."""
-    opened: list[HookedPortHandler] = []
+    reply_margin_ms=TEST_REPLY_MARGIN_MS)``: the driver's SDK port handler, open; the
+    fixture closes whatever the test left open."""
+    opened: list[dynamixel.PortHandler] = []
 
     def open_port(port_name: str, baud: int = 1_000_000, *,
-                  reply_margin_ms: float = TEST_REPLY_MARGIN_MS, **hooks) -> HookedPortHandler:
-        port = HookedPortHandler(port_name, reply_margin_ms, **hooks)
+                  reply_margin_ms: float = TEST_REPLY_MARGIN_MS, **hooks
+                  ) -> dynamixel.PortHandler:
+        port = dynamixel.PortHandler(port_name, reply_margin_ms, **hooks)
         port.baudrate = baud
         assert port.openPort()
         opened.append(port)
@@ -155,73 +139,185 @@ def open_sdk_port() -> Iterator[Callable[..., HookedPortHandler]]:
             port.closePort()
 
 
-@dataclass
-class Backend:
-    """One wire a test runs over.
+def _unit_settings(pan: dict | None = None, tilt: dict | None = None, bus: dict | None = None,
+                   sim: dict | None = None) -> config.Settings:
+    """Two XL430-W250 (pan -170..170 deg, tilt -60..85 deg) on the virtual bus in instant
+    timing; dicts override TOML keys."""
+    return config.from_dict({
+        "joints": {"pan": {"id": 1, "min_deg": -170.0, "max_deg": 170.0, **(pan or {})},
+                   "tilt": {"id": 2, "min_deg": -60.0, "max_deg": 85.0, **(tilt or {})}},
+        "bus": bus or {},
+        "sim": {"timing": "instant", **(sim or {})},
+    }, "test.toml")
 
-    Attributes
+
+@pytest.fixture
+def unit_settings():
+    """A factory of a unit's settings: ``unit_settings(pan=, tilt=, bus=, sim=)``, each a
+    dict of TOML keys over two XL430-W250 in instant timing."""
+    return _unit_settings
+
+
+class Backend:
+    """One wire a test runs over, and its clock.
+
+    Parameters
     ----------
     name : str
-        ``"inprocess"``, ``"pty"`` or ``"hardware"``.
+        ``"inprocess"`` (the in-process bus on a :class:`FakeClock`), ``"pty"`` (the
+        virtual bus in its own process) or ``"hardware"``.
     settings : config.Settings
         The unit: the test's (``backend_settings``) on a simulator, the config's
         (``BORESIGHT_CONFIG``) on hardware.
-    port : str
-        The port name to open.
-    bus : InProcessBus or VirtualBus or None
-        The simulator's control API (spy logs, registers, faults); None on hardware.
-    open_serial : callable or None
-        The port handler's hook that opens the port (None: ``serial.Serial``).
+    hardware_port : str or None
+        The adapter, on hardware.
+
+    Attributes
+    ----------
     clock_s : callable () -> float
-        The backend's clock, s (virtual time in process), the port handler's other hook.
+        The backend's clock, s (virtual time in process).
     sleep : callable (float) -> None
         Sleeps on that clock, s.
+    virtual : bool
+        Whether time is virtual (nothing waits in real time; deadlines are exact).
     tolerance_ticks : int
         How far a servo may stop from its goal (a loaded servo stops short).
     """
 
-    name: str
-    settings: config.Settings
-    port: str
-    bus: InProcessBus | VirtualBus | None
-    open_serial: Callable[..., serial.SerialBase] | None = None
-    clock_s: Callable[[], float] = time.monotonic
-    sleep: Callable[[float], None] = time.sleep
-    tolerance_ticks: int = 0
+    def __init__(self, name: str, settings: config.Settings, hardware_port: str | None = None):
+        self.name = name
+        self.settings = settings
+        self._default_settings = settings
+        self._hardware_port = hardware_port
+        self._fake_clock = FakeClock(FAKE_CLOCK_START_S) if name == "inprocess" else None
+        self.virtual = self._fake_clock is not None
+        self.clock_s: Callable[[], float] = self._fake_clock or time.monotonic
+        self.sleep: Callable[[float], None] = (self._fake_clock.sleep if self.virtual
+                                               else time.sleep)
+        self.tolerance_ticks = 8 if name == "hardware" else 0
+        self._bus: InProcessBus | VirtualBus | None = None
+
+    @property
+    def simulated(self) -> bool:
+        return self.name != "hardware"
+
+    def start(self, settings: config.Settings | None = None) -> InProcessBus | VirtualBus:
+        """Power up the simulated unit of ``settings`` (default the backend's) in place of
+        the one running, and return its control API (spy logs, registers, faults)."""
+        assert self.simulated, "a test that starts a simulator takes sim_backend"
+        self.stop()
+        self.settings = settings or self._default_settings
+        sim, baud = self.settings.sim, self.settings.bus.baud
+        self._bus = (InProcessBus(sim, baud, self._fake_clock) if self.virtual
+                     else VirtualBus(sim, baud)).start()
+        return self._bus
+
+    def stop(self) -> None:
+        """Power the simulated unit off (if one runs)."""
+        if self._bus is not None:
+            self._bus.stop()
+            self._bus = None
+
+    @property
+    def bus(self) -> InProcessBus | VirtualBus | None:
+        """The simulator's control API (started with the backend's unit on first use);
+        None on hardware."""
+        if self._bus is None and self.simulated:
+            self.start(self.settings)
+        return self._bus
+
+    @property
+    def port(self) -> str:
+        """The port name an SDK port handler opens (with :attr:`hooks`)."""
+        return self.bus.port if self.simulated else self._hardware_port
 
     @property
     def hooks(self) -> dict:
-        """The keyword arguments that plug a port handler into this backend."""
-        return {"open_serial": self.open_serial, "clock_s": self.clock_s}
+        """The keyword arguments that plug an SDK port handler into this backend."""
+        if not self.virtual:
+            return {"open_serial": None, "clock_s": None}
+        return {"open_serial": self.bus.open_serial, "clock_s": self.bus.clock_s}
+
+    def link(self, reply_margin_ms: float | None = None) -> dynamixel.PortLink | str:
+        """What :func:`boresight.unit.driver_from_settings` takes as the port: the root's
+        transport to the running simulator (``driver.link.sim`` is its control API, and
+        its reply allowance ``reply_margin_ms`` if given), or the adapter's name."""
+        if not self.simulated:
+            return self._hardware_port
+        transport = (unit.inprocess_bus_transport(self.bus) if self.virtual
+                     else unit.pty_bus_transport(self.bus, self.settings))
+        if reply_margin_ms is None:
+            return transport
+        return dataclasses.replace(transport, reply_margin_ms=reply_margin_ms)
+
+    def controller(self, settings: config.Settings, driver, pantilt, **loop_options):
+        """A Controller on ``settings``' options over ``driver``, on this backend's clock
+        (in process: the fake clock, its sleep, no spin); ``loop_options`` as Controller
+        takes them (``log``, ``on_tick``, or another ``clock`` and ``sleep``)."""
+        from boresight.controller import Controller
+
+        if self.virtual:
+            loop_options = {"clock": self.clock_s, "sleep": self.sleep, "spin_s": 0.0,
+                            **loop_options}
+        return Controller(unit.controller_options_from_settings(settings), driver, pantilt,
+                          **loop_options)
+
+    def wait_until(self, condition: Callable[[], bool], timeout_s: float = 10.0) -> bool:
+        """Poll ``condition`` every ms of this backend's clock until it holds (True) or
+        ``timeout_s`` has passed (False)."""
+        deadline_s = self.clock_s() + timeout_s
+        while not condition():
+            if self.clock_s() > deadline_s:
+                return False
+            self.sleep(0.001)
+        return True
+
+    def settle(self, driver: dynamixel.Driver, timeout_s: float = 10.0) -> dynamixel.PresentState:
+        """Read until both servos stand (within :attr:`tolerance_ticks`) at their last
+        goals, or ``timeout_s`` has passed; the last state read."""
+        states = []
+
+        def standing() -> bool:
+            states.append(driver.read_present())
+            off = np.abs(states[-1].position_ticks - driver.last_goal_ticks)
+            return bool(np.all(off <= self.tolerance_ticks) and not states[-1].moving.any())
+
+        self.wait_until(standing, timeout_s)
+        return states[-1]
 
 
 @pytest.fixture
 def backend_settings() -> config.Settings:
     """The unit the simulated backends emulate (a module overrides it for another)."""
-    return config.from_dict({
-        "joints": {"pan": {"id": 1, "min_deg": -170.0, "max_deg": 170.0},
-                   "tilt": {"id": 2, "min_deg": -60.0, "max_deg": 85.0}},
-        "sim": {"timing": "instant"}}, "test.toml")
+    return _unit_settings()
+
+
+def _backend(name: str, settings: config.Settings) -> Iterator[Backend]:
+    if name == "hardware":
+        port = os.environ.get("BORESIGHT_PORT")
+        if not port:
+            pytest.skip("set BORESIGHT_PORT to a Dynamixel adapter to run on hardware")
+        yield Backend(name, config.load(), port)
+        return
+    backend = Backend(name, settings)
+    try:
+        yield backend
+    finally:
+        backend.stop()
 
 
 @pytest.fixture(params=["inprocess", "pty", pytest.param("hardware", marks=pytest.mark.hardware)])
 def backend(request, backend_settings) -> Iterator[Backend]:
     """Each backend in turn: the in-process bus on a fake clock, the pty bus in its own
     process, and the adapter ``BORESIGHT_PORT`` names (skipped without it)."""
-    settings = backend_settings
-    if request.param == "inprocess":
-        clock = FakeClock()
-        with InProcessBus(settings.sim, settings.bus.baud, clock) as bus:
-            yield Backend("inprocess", settings, bus.port, bus, bus.open_serial, bus.clock_s,
-                          clock.sleep)
-    elif request.param == "pty":
-        with VirtualBus(settings.sim, settings.bus.baud) as bus:
-            yield Backend("pty", settings, bus.port, bus)
-    else:
-        port = os.environ.get("BORESIGHT_PORT")
-        if not port:
-            pytest.skip("set BORESIGHT_PORT to a Dynamixel adapter to run on hardware")
-        yield Backend("hardware", config.load(), port, None, tolerance_ticks=8)
+    yield from _backend(request.param, backend_settings)
+
+
+@pytest.fixture(params=["inprocess", "pty"])
+def sim_backend(request, backend_settings) -> Iterator[Backend]:
+    """Each simulated backend in turn, for tests that choose the servos (``start``), spy
+    on the bus or inject faults."""
+    yield from _backend(request.param, backend_settings)
 
 # -- the loop: shared factories of the ticker, controller, tracking and script tests
 
@@ -266,34 +362,18 @@ class TickRecorder:
     @property
     def sent(self):
         """The goal ticks of every tick that wrote, shape (writes, 2)."""
-        import numpy as np
-
         return np.array([r.goal_ticks for r in self.records if r.wrote]).reshape(-1, 2)
 
 
 def _instant_settings(**sections):
     """The packaged unit with ``instant`` bus timing and section overrides
     (``controller={"rate_hz": 200.0}``)."""
-    from pathlib import Path
-
-    from boresight import config
-
     packaged = Path(config.__file__).parent / "data" / "pantilt.toml"
     data = config.tomllib.loads(packaged.read_text())
     data["sim"]["timing"] = "instant"
     for section, values in sections.items():
         data.setdefault(section, {}).update(values)
     return config.from_dict(data, "test")
-
-
-def _make_controller(settings, driver, pantilt, **loop_options):
-    """A Controller on ``settings``' options; ``loop_options`` as Controller takes them
-    (``clock``, ``sleep``, ``log``, ``on_tick``)."""
-    from boresight.controller import Controller
-    from boresight.unit import controller_options_from_settings
-
-    return Controller(controller_options_from_settings(settings), driver, pantilt,
-                      **loop_options)
 
 
 @pytest.fixture
@@ -316,20 +396,209 @@ def instant_settings():
 
 
 @pytest.fixture
-def make_controller():
-    """A factory of controllers: ``make_controller(settings, driver, pantilt, **options)``."""
-    return _make_controller
-
-
-@pytest.fixture
 def write_script(tmp_path):
     """A factory: write dedented TOML ``text`` to ``folder / name`` (default the test's
     tmp_path, ``s.toml``) and return the path."""
-    import textwrap
-
     def write(text: str, name: str = "s.toml", folder=None):
         path = (tmp_path if folder is None else folder) / name
         path.write_text(textwrap.dedent(text))
         return path
 
     return write
+
+
+# -- the CLI, the README's commands and the example scripts ----------------------------------
+#
+# Each example script runs in real time once in the suite, in its own process started
+# as the session begins (its seconds pass while other tests run): those a ```sh block of
+# the README runs with the README's command (test_readme checks them), the others on the
+# default unit in instant timing (test_cli_run checks them).
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
+HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
+
+
+def _cli_argv(*args: str) -> list[str]:
+    """The command line of ``boresight *args`` in this interpreter (and this checkout)."""
+    return [sys.executable, "-m", "boresight.cli", *args]
+
+
+def readme_commands() -> list[str]:
+    """The ``boresight ...`` lines of the README's ```sh blocks, in order."""
+    commands = []
+    for block in re.findall(r"```sh\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S):
+        for line in block.splitlines():
+            line = line.split(" #")[0].strip()
+            if line.startswith("boresight "):
+                commands.append(line)
+    return commands
+
+
+def is_scripted_run(command: str) -> bool:
+    """Whether a README command runs a script in real time."""
+    return command.startswith("boresight run ") and "--dry-run" not in command
+
+
+def readme_run(command: str) -> tuple[list[str], str, str | None]:
+    """A README scripted run's arguments with ``--json`` and a ``--log``
+    (``<script>.csv``) added where missing (so the run can be checked from its report),
+    its log and its plot (None without ``--plot``)."""
+    args = shlex.split(command)[1:]
+    if "--json" not in args:
+        args.append("--json")
+    if "--log" not in args:
+        args += ["--log", f"{Path(args[1]).stem}.csv"]
+    plot = args[args.index("--plot") + 1] if "--plot" in args else None
+    return args, args[args.index("--log") + 1], plot
+
+
+def _readme_run_stems() -> set[str]:
+    return {Path(readme_run(c)[0][1]).stem for c in readme_commands() if is_scripted_run(c)}
+
+
+def pytest_generate_tests(metafunc):
+    """Parametrize ``readme_command`` (each README command, in order), ``example`` (each
+    example script) and ``example_here`` (each example the README does not run)."""
+    if "readme_command" in metafunc.fixturenames:
+        metafunc.parametrize("readme_command", readme_commands())
+    if "example" in metafunc.fixturenames:
+        metafunc.parametrize("example", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+    if "example_here" in metafunc.fixturenames:
+        here = [p for p in EXAMPLES if p.stem not in _readme_run_stems()]
+        metafunc.parametrize("example_here", here, ids=[p.stem for p in here])
+
+
+@pytest.fixture(scope="session")
+def cli_argv():
+    """``cli_argv(*args)``: the command line of ``boresight *args`` in this interpreter."""
+    return _cli_argv
+
+
+@pytest.fixture(scope="session")
+def example_scripts() -> list[Path]:
+    """Every example script (``config/trajectories/*.toml``)."""
+    return EXAMPLES
+
+
+@pytest.fixture(scope="session")
+def readme_run_stems() -> set[str]:
+    """The example scripts a README command runs (by stem)."""
+    return _readme_run_stems()
+
+
+@pytest.fixture(scope="session")
+def instant_config(tmp_path_factory) -> str:
+    """The default unit as a file, with the virtual bus in instant timing (no wire time)."""
+    text = config.resolve_path(None).read_text()
+    assert 'timing = "realistic"' in text
+    path = tmp_path_factory.mktemp("config") / "instant.toml"
+    path.write_text(text.replace('timing = "realistic"', 'timing = "instant"'))
+    return str(path)
+
+
+@pytest.fixture(scope="session")
+def readme_folder(tmp_path_factory) -> Path:
+    """One scratch folder for all README commands, in order, as a user would run them
+    (a later command may read a log an earlier one wrote); it sees the repository's
+    config/, and what the commands write lands in it."""
+    folder = tmp_path_factory.mktemp("readme")
+    (folder / "config").symlink_to(ROOT / "config")
+    return folder
+
+
+class BackgroundRun:
+    """A scripted run in its own process: ``boresight *args`` in ``cwd``, output piped,
+    writing ``log`` (and ``plot``, None for none; paths as given, relative to ``cwd``)."""
+
+    def __init__(self, args: list[str], log: str, plot: str | None, cwd: Path):
+        self.log, self.plot, self.cwd = log, plot, cwd
+        self.process = subprocess.Popen(_cli_argv(*args), cwd=cwd, stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, text=True)
+        self._output: tuple[str, str] | None = None
+
+    def output(self, timeout_s: float = 120.0) -> tuple[int, str, str]:
+        """Wait for the run to end: ``(exit code, stdout, stderr)``."""
+        if self._output is None:
+            self._output = self.process.communicate(timeout=timeout_s)
+        return (self.process.returncode, *self._output)
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+        self.output()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def example_runs(request, tmp_path_factory, instant_config, readme_folder) -> Iterator[dict]:
+    """The selected tests' example runs, started as the session begins (so they are
+    children before any test's leak check starts): by README command, and by the path
+    of each example the README does not run; the session's end kills what is left."""
+    selected = {"readme_command": set(), "example_here": set()}
+    for item in request.session.items:
+        params = item.callspec.params if hasattr(item, "callspec") else {}
+        for name, values in selected.items():
+            if name in params:
+                values.add(params[name])
+    runs: dict = {}
+    for command in filter(is_scripted_run, selected["readme_command"]):
+        runs[command] = BackgroundRun(*readme_run(command), cwd=readme_folder)
+    for example in selected["example_here"]:
+        folder = tmp_path_factory.mktemp(example.stem)
+        args = ["run", str(example), "--config", instant_config, "--log", "ticks.csv", "--json"]
+        plot = "ticks.png" if HAVE_MATPLOTLIB else None
+        runs[example] = BackgroundRun(args + (["--plot", plot] if plot else []), "ticks.csv",
+                                      plot, cwd=folder)
+    yield runs
+    for run in runs.values():
+        run.stop()
+
+
+#: Keys of the JSON ``boresight run --json`` prints after a run.
+RUN_REPORT_KEYS = ("steps", "duration_s", "max_pointing_error_deg", "ticks", "overruns",
+                   "max_tracking_error_deg", "planned_duration_s", "jitter_p99_ms")
+
+
+def _check_run_report(data: dict, log: str, plot: str | None = None, cwd: Path = Path()) -> None:
+    """Assert what a scripted run in real time must have done, from its JSON report: it
+    settled, pointed within 0.2 deg, logged one row per tick to ``log``, ran at least
+    0.9 of its planned time, and drew ``plot`` (paths as given, relative to ``cwd``)."""
+    for key in RUN_REPORT_KEYS:
+        assert key in data, key
+    assert data["settled"] is True
+    assert data["max_pointing_error_deg"] < 0.2
+    assert data["log"] == log
+    assert len(read_tick_log(cwd / log)["t_s"]) == data["ticks"]
+    assert data["duration_s"] >= 0.9 * data["planned_duration_s"]
+    if plot is not None:
+        assert data["plot"] == plot
+        assert (cwd / plot).read_bytes().startswith(b"\x89PNG")
+
+
+@pytest.fixture
+def check_run_report():
+    """``check_run_report(data, log, plot=None, cwd=Path())``: the checks of a scripted
+    run's JSON report (:func:`_check_run_report`)."""
+    return _check_run_report
+
+
+def _counted_reads(port: dynamixel.PortHandler, read: Callable[[int], bytes] | None = None
+                  ) -> list[float]:
+    """Make ``port`` count its reads (through ``read``, default its own ``readPort``):
+    the list gets, per call, the allowance of the packet being waited for, ms."""
+    allowances: list[float] = []
+    read = read or port.readPort
+
+    def counted(length: int) -> bytes:
+        allowances.append(port.packet_timeout)
+        return read(length)
+
+    port.readPort = counted
+    return allowances
+
+
+@pytest.fixture
+def count_reads():
+    """``count_reads(port, read=None)``: make an SDK port count its reads; returns the
+    list that gets each read's allowance, ms."""
+    return _counted_reads

@@ -1,44 +1,19 @@
-"""``boresight run`` and its example scripts, through ``cli.main``, on the virtual bus."""
+"""``boresight run`` and its example scripts, through ``cli.main``, on the virtual bus.
+
+Each example runs in real time once in the suite, from the session's start (conftest's
+``example_runs``): those a ```sh block of the README runs are checked in
+``test_readme.py``, the others here.
+"""
 
 from __future__ import annotations
 
 import io
 import json
-import re
-from pathlib import Path
-
-import pytest
 
 import boresight.dynamixel
 from boresight import cli, config
 from boresight.commands import run as run_command
 from boresight.telemetry import read_tick_log
-
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = sorted((ROOT / "config" / "trajectories").glob("*.toml"))
-# Each example runs in real time once in the suite: those a ```sh block of the
-# README runs (test_readme runs those commands) there, the others here.
-README_RUNS = {name for block in re.findall(r"```sh\n(.*?)```", (ROOT / "README.md").read_text(),
-                                            flags=re.S)
-               for name in re.findall(r"^boresight run config/trajectories/(\w+)\.toml"
-                                      r"(?!.*--dry-run)", block, flags=re.M)}
-RUN_HERE = [p for p in EXAMPLES if p.stem not in README_RUNS]
-
-try:
-    import matplotlib  # noqa: F401
-    HAVE_MATPLOTLIB = True
-except ImportError:
-    HAVE_MATPLOTLIB = False
-
-
-@pytest.fixture(scope="module")
-def instant_config(tmp_path_factory):
-    """The default unit with the virtual bus in instant timing (no wire time)."""
-    text = config.resolve_path(None).read_text()
-    assert 'timing = "realistic"' in text
-    path = tmp_path_factory.mktemp("config") / "instant.toml"
-    path.write_text(text.replace('timing = "realistic"', 'timing = "instant"'))
-    return str(path)
 
 
 class Terminal(io.StringIO):
@@ -48,14 +23,14 @@ class Terminal(io.StringIO):
         return True
 
 
-def test_the_examples_are_there_and_the_readme_runs_some_of_them():
-    stems = {p.stem for p in EXAMPLES}
+def test_the_examples_are_there_and_the_readme_runs_some_of_them(example_scripts,
+                                                                 readme_run_stems):
+    stems = {p.stem for p in example_scripts}
     assert stems >= {"survey", "circle", "figure_eight"}
     # Real examples, and not all of them: the run checks below need one here.
-    assert README_RUNS and stems > README_RUNS
+    assert readme_run_stems and stems > readme_run_stems
 
 
-@pytest.mark.parametrize("example", EXAMPLES, ids=[p.stem for p in EXAMPLES])
 def test_every_example_dry_runs(example, capsys):
     assert cli.main(["run", str(example), "--dry-run"]) == 0
     text = capsys.readouterr().out
@@ -64,29 +39,6 @@ def test_every_example_dry_runs(example, capsys):
     data = json.loads(capsys.readouterr().out)
     assert data["steps"] >= 3 and data["duration_s"] > 0
     assert data["start_pan_deg"] == 0.0 and data["start_tilt_deg"] == 0.0
-
-
-@pytest.mark.parametrize("example", RUN_HERE, ids=[p.stem for p in RUN_HERE])
-def test_an_example_runs_on_the_virtual_bus_and_writes_its_log(example, instant_config,
-                                                              tmp_path, capsys):
-    log = tmp_path / "ticks.csv"
-    argv = ["run", str(example), "--config", instant_config, "--log", str(log), "--json"]
-    if HAVE_MATPLOTLIB:
-        argv += ["--plot", str(tmp_path / "ticks.png")]
-    assert cli.main(argv) == 0
-    out = capsys.readouterr().out
-    data = json.loads(out)  # exactly one JSON object, no progress on a pipe
-    for key in ("steps", "duration_s", "max_pointing_error_deg", "ticks", "overruns",
-                "max_tracking_error_deg", "planned_duration_s", "jitter_p99_ms"):
-        assert key in data, key
-    assert data["settled"] is True
-    assert data["max_pointing_error_deg"] < 0.2
-    assert data["log"] == str(log)
-    ticks = read_tick_log(log)
-    assert len(ticks["t_s"]) == data["ticks"]
-    assert data["duration_s"] >= 0.9 * data["planned_duration_s"]
-    if HAVE_MATPLOTLIB:
-        assert (tmp_path / "ticks.png").read_bytes().startswith(b"\x89PNG")
 
 
 def test_run_text_output(instant_config, tmp_path, capsys):
@@ -218,3 +170,13 @@ def test_a_move_that_does_not_settle_exits_1(tmp_path, capsys):
     captured = capsys.readouterr()
     assert json.loads(captured.out)["settled"] is False
     assert captured.err.startswith("boresight run: a move did not settle within 0 s")
+
+
+
+def test_an_example_runs_on_the_virtual_bus_and_writes_its_log(example_here, example_runs,
+                                                              check_run_report):
+    run = example_runs[example_here]
+    returncode, out, err = run.output()
+    assert returncode == 0, err
+    data = json.loads(out)  # exactly one JSON object, no progress on a pipe
+    check_run_report(data, run.log, run.plot, cwd=run.cwd)

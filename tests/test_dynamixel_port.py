@@ -15,7 +15,6 @@ from collections.abc import Callable
 import pytest
 import serial
 from dynamixel_sdk.port_handler import PortHandler as SdkPortHandler
-from test_dynamixel import make_settings
 
 from boresight import config, dynamixel
 from boresight.codes import Instruction
@@ -39,21 +38,6 @@ def test_latency_warning_once_for_a_slow_ftdi_adapter(tmp_path, caplog):
     assert "latency timer is 16 ms" in caplog.text and "echo 1 | sudo tee" in caplog.text
 
 
-def counted_reads(port: dynamixel.PortHandler, read: Callable[[int], bytes] | None = None
-                  ) -> list[float]:
-    """Make ``port`` count its reads (through ``read``, default its own ``readPort``):
-    the list gets, per call, the allowance of the packet being waited for, ms."""
-    allowances: list[float] = []
-    read = read or port.readPort
-
-    def counted(length: int) -> bytes:
-        allowances.append(port.packet_timeout)
-        return read(length)
-
-    port.readPort = counted
-    return allowances
-
-
 def sdk_spin(port: dynamixel.PortHandler) -> Callable[[int], bytes]:
     """The SDK's own read on ``port``: it polls the port, opened with timeout 0."""
     return functools.partial(SdkPortHandler.readPort, port)
@@ -65,27 +49,28 @@ HANDFUL = 5
 
 
 @pytest.mark.parametrize("port", ["sim", "inprocess"])
-def test_the_tick_waits_for_a_reply_in_the_kernel_not_in_a_spin(port):
+def test_the_tick_waits_for_a_reply_in_the_kernel_not_in_a_spin(port, unit_settings, count_reads):
     # Replies 30 ms late: a spinning reader polls thousands of times meanwhile.
-    settings = make_settings(sim={"timing": "realistic"})
+    settings = unit_settings(sim={"timing": "realistic"})
     with driver_from_settings(settings, port) as driver:
         driver.link.sim.set_faults(config.FaultSettings(delay_ms=30.0))
         handler = driver.bus.port_handler
-        reads = counted_reads(handler)
+        reads = count_reads(handler)
         driver.read_present()
         assert 1 <= len(reads) <= HANDFUL
-        spins = counted_reads(handler, sdk_spin(handler))
+        spins = count_reads(handler, sdk_spin(handler))
         driver.read_present()
         assert len(spins) > 100 * HANDFUL
 
 
-def test_a_lost_reply_waits_in_the_kernel_and_times_out_after_the_same_allowance():
-    settings = make_settings()
+def test_a_lost_reply_waits_in_the_kernel_and_times_out_after_the_same_allowance(
+        unit_settings, count_reads):
+    settings = unit_settings()
     with VirtualBus(settings.sim, settings.bus.baud) as bus, \
             dynamixel.Bus(dynamixel.PortLink(bus.port, reply_margin_ms=20.0),
                           settings.bus.baud) as raw:
         port = raw.port_handler
-        reads = counted_reads(port)
+        reads = count_reads(port)
         started_ms = port.getCurrentTime()
         with pytest.raises(BusTimeout, match=r"^ping: no reply from servo 9 on /dev/"):
             raw.ping(9, "servo 9")
@@ -96,9 +81,10 @@ def test_a_lost_reply_waits_in_the_kernel_and_times_out_after_the_same_allowance
         assert port.getCurrentTime() - started_ms >= allowance_ms
 
 
-def test_the_port_opens_through_the_hook_and_times_replies_on_the_given_clock():
+def test_the_port_opens_through_the_hook_and_times_replies_on_the_given_clock(
+        unit_settings, count_reads):
     clock, opened = FakeClock(100.0), []
-    with InProcessBus(make_settings().sim, clock=clock) as sim:
+    with InProcessBus(unit_settings().sim, clock=clock) as sim:
         def open_in_process(**kwargs):
             opened.append(kwargs)
             return sim.open_serial(**kwargs)
@@ -111,7 +97,7 @@ def test_the_port_opens_through_the_hook_and_times_replies_on_the_given_clock():
             assert opened == [{"port": "inprocess", "baudrate": 1_000_000, "bytesize": 8,
                                "timeout": 0}]
             assert bus.port_handler.getCurrentTime() == pytest.approx(clock.now_s * 1000.0)
-            reads = counted_reads(bus.port_handler)
+            reads = count_reads(bus.port_handler)
             started_s = clock.now_s
             with pytest.raises(BusTimeout, match=r"^ping: no reply from servo 9 on inprocess at"):
                 bus.ping(9, "servo 9")
@@ -123,9 +109,10 @@ def test_the_port_opens_through_the_hook_and_times_replies_on_the_given_clock():
         assert time.monotonic() - wall_started_s < 2.5
 
 
-def test_a_read_wanting_more_than_comes_ends_when_its_allowance_runs_out_on_a_fake_clock():
+def test_a_read_wanting_more_than_comes_ends_when_its_allowance_runs_out_on_a_fake_clock(
+        unit_settings):
     clock = FakeClock()
-    with InProcessBus(make_settings().sim, clock=clock) as sim:
+    with InProcessBus(unit_settings().sim, clock=clock) as sim:
         port = dynamixel.PortHandler(sim.port, 2.0, open_serial=sim.open_serial, clock_s=clock)
         assert port.openPort()
         try:

@@ -1,31 +1,23 @@
-"""Every `boresight` command shown in a ```sh block of the README runs and exits 0.
+"""Every `boresight` command shown in a ```sh block of the README runs and exits 0, in the
+README's order, in one folder; each scripted run there (``boresight run`` without
+``--dry-run``) did what a run in real time must, checked through the JSON report it
+prints (``--json``, and a ``--log``, are added where the README's command has none).
 
+The scripted runs take seconds of real time each, so they start in their own processes
+as the session begins (conftest's ``example_runs``); a test here waits for its run, and a
+later command that reads what a run wrote (``boresight plot circle.csv``) comes after it.
 Commands for real hardware sit in ```text blocks, which this test does not run.
 """
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import subprocess
-import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def readme_commands() -> list[str]:
-    """The ``boresight ...`` lines of the README's ```sh blocks, in order."""
-    text = (ROOT / "README.md").read_text()
-    commands = []
-    for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S):
-        for line in block.splitlines():
-            line = line.split(" #")[0].strip()
-            if line.startswith("boresight "):
-                commands.append(line)
-    return commands
 
 
 def test_readme_quick_start_has_install_main_job_and_tests():
@@ -37,19 +29,16 @@ def test_readme_quick_start_has_install_main_job_and_tests():
     assert block[2] == "python -m pytest"
 
 
-@pytest.fixture(scope="module")
-def user_folder(tmp_path_factory):
-    """One scratch folder for all README commands, in order, as a user would run them
-    (a later command may read a log an earlier one wrote); it sees the repository's
-    config/, and what the commands write lands in it."""
-    folder = tmp_path_factory.mktemp("readme")
-    (folder / "config").symlink_to(ROOT / "config")
-    return folder
-
-
-@pytest.mark.parametrize("command", readme_commands())
-def test_readme_command_runs(command, user_folder):
-    argv = [sys.executable, "-m", "boresight.cli", *shlex.split(command)[1:]]
-    result = subprocess.run(argv, cwd=user_folder, capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, f"{command!r} failed: {result.stderr.strip()}"
-    assert result.stdout.strip(), f"{command!r} printed nothing"
+def test_readme_command_runs(readme_command, readme_folder, example_runs, cli_argv,
+                             check_run_report):
+    run = example_runs.get(readme_command)
+    if run is not None:
+        returncode, stdout, stderr = run.output()
+    else:
+        result = subprocess.run(cli_argv(*shlex.split(readme_command)[1:]), cwd=readme_folder,
+                                capture_output=True, text=True, timeout=120)
+        returncode, stdout, stderr = result.returncode, result.stdout, result.stderr
+    assert returncode == 0, f"{readme_command!r} failed: {stderr.strip()}"
+    assert stdout.strip(), f"{readme_command!r} printed nothing"
+    if run is not None:
+        check_run_report(json.loads(stdout), run.log, run.plot, cwd=run.cwd)
