@@ -112,9 +112,9 @@ def test_garbage_on_the_pty_then_the_sdk_is_answered(garbage):
 def test_a_refused_write_changes_nothing(address, data, torque):
     servo = Servo(XL430, 1, clock=lambda: 5.0)
     servo.set("Torque Enable", int(torque))
-    before = bytes(servo.memory)
+    before = bytes(servo.memory.data)
     error = servo.write(address, data)
     if error:
-        assert bytes(servo.memory) == before and servo.goal_log == []
+        assert bytes(servo.memory.data) == before and servo.goal_log == []
     else:
         assert servo.read(address, len(data)) == (0, data)

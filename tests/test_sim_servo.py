@@ -15,13 +15,8 @@ import pytest
 
 from boresight.codes import STATUS_ALERT, HardwareError, StatusError
 from boresight.servo_models import MODELS, VELOCITY_UNIT_RPM, model_by_name
-from boresight.sim.servo import (
-    IN_POSITION,
-    PROFILE_ONGOING,
-    Servo,
-    evaluate_profile,
-    plan_profile,
-)
+from boresight.sim.motion import IN_POSITION, PROFILE_ONGOING
+from boresight.sim.servo import Servo
 
 XL430 = model_by_name("XL430-W250")
 
@@ -284,21 +279,6 @@ def test_a_new_goal_mid_move_continues_smoothly():
     assert (servo.get("Present Position"), servo.get("Present Velocity")) == before
     time_to_goal_s(servo, clock, step_s=1e-3)
     assert servo.get("Present Position") == 1000
-
-
-@pytest.mark.parametrize(("distance", "v0", "v_max", "a_max"), [
-    (1000.0, 0.0, 300.0, 500.0), (1000.0, 200.0, 300.0, 500.0), (1000.0, 500.0, 300.0, 500.0),
-    (10.0, 300.0, 300.0, 500.0), (-1000.0, 300.0, 300.0, 500.0), (0.0, 100.0, 300.0, 500.0),
-])
-def test_plan_profile_ends_at_the_goal_at_rest_within_limits(distance, v0, v_max, a_max):
-    segments = plan_profile(distance, v0, v_max, a_max)
-    total = sum(d for d, _ in segments)
-    position, velocity = evaluate_profile(segments, v0, total)
-    assert position == pytest.approx(distance, abs=1e-6)
-    assert all(abs(a) <= a_max for _, a in segments)
-    samples = [evaluate_profile(segments, v0, total * k / 200)[1] for k in range(201)]
-    assert max(abs(v) for v in samples) <= max(v_max, abs(v0)) + 1e-9
-    assert abs(samples[-1]) < 1e-6
 
 
 def test_indirect_addresses_map_data_to_any_item():

@@ -1,7 +1,9 @@
 """The virtual Dynamixel bus: X-series servos answering Protocol 2.0 on a pty.
 
-``protocol`` frames packets, ``servo`` is one servo (memory, rules, motion),
-``engine`` the servos of a bus answering packets, ``bus`` the pty process with
+Bottom up: ``protocol`` frames packets; ``memory`` is a servo's control table
+and factory defaults, ``rules`` the write rules, ``motion`` the X-series
+position profiles, ``servo`` one servo made of those three; ``engine`` the
+servos of a bus answering packets (no I/O); ``bus`` the pty process with
 timing, faults and the spy log. See :class:`VirtualBus`.
 """
 
