@@ -237,6 +237,19 @@ def test_client_at_another_baud_gets_no_answer(bus):
         client.close()
 
 
+def test_the_sdk_changes_id_and_baud_as_on_hardware(client, bus):
+    ph, port = client.ph, client.port
+    id_address, baud_address = XL430.item("ID").address, XL430.item("Baud Rate").address
+    assert ph.write1ByteTxRx(port, 2, id_address, 7) == (sdk.COMM_SUCCESS, 0)
+    assert ph.ping(port, 7)[1] == sdk.COMM_SUCCESS
+    assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
+    assert ph.write1ByteTxRx(port, 7, baud_address, 1) == (sdk.COMM_SUCCESS, 0)  # at 1 Mbps
+    assert ph.ping(port, 7)[1] == sdk.COMM_RX_TIMEOUT
+    assert port.setBaudRate(57600)
+    assert ph.ping(port, 7) == (1060, sdk.COMM_SUCCESS, 0)
+    assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT  # still at 1 Mbps
+
+
 def test_realistic_timing_with_usb_latency_still_answers_the_sdk(patient_sdk):
     with VirtualBus(sim_settings("realistic", usb_latency_ms=16.0)) as bus:
         client = Client(bus.port)

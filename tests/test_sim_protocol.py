@@ -237,3 +237,52 @@ def test_fast_sync_read_needs_firmware_and_stops_at_a_missing_servo():
     # Header says three servos; only ID 1's part arrives (ID 9 is absent): truncated.
     assert reply[4:7] == bytes([0xFE, 1 + 3 * 8, 0]) and len(reply) == 8 + 8
     assert reply[8:14] == bytes([0, 1, 5, 0, 0, 0])
+
+
+def replies_to(engine: Engine, request: bytes, client_baud: int | None = None):
+    """The :class:`Reply` objects ``request`` gets at the client's line speed."""
+    (packet,) = PacketParser().feed(request, 0.0)
+    return engine.handle(packet, client_baud)
+
+
+def write_packet(servo_id: int, name: str, value: int, instruction=Instruction.WRITE) -> bytes:
+    item = XM.item(name)
+    return protocol.instruction_packet(servo_id, instruction, item.address.to_bytes(2, "little")
+                                       + value.to_bytes(item.size, "little"))
+
+
+def test_a_write_is_answered_as_the_servo_stood_when_it_arrived():
+    engine = make_engine(xm(2, registers={"Return Delay Time": 0, "Baud Rate": 1}))
+    servo = engine.servo(2)
+    # ID: the status comes from the ID that received the write.
+    assert answer(engine, write_packet(2, "ID", 7)) == [protocol.status_packet(2, 0)]
+    assert servo.id == 7 and answer(engine, protocol.instruction_packet(2, Instruction.PING)) == []
+    # Reg Write of an ID, then Action: the same.
+    assert answer(engine, write_packet(7, "ID", 9, Instruction.REG_WRITE)) == [
+        protocol.status_packet(7, 0)]
+    assert answer(engine, protocol.instruction_packet(7, Instruction.ACTION)) == [
+        protocol.status_packet(7, 0)]
+    assert servo.id == 9
+    # Return Delay Time: the reply waits the delay in force when the write came.
+    (reply,) = replies_to(engine, write_packet(9, "Return Delay Time", 100))
+    assert reply.return_delay_s == 0.0 and servo.return_delay_s == pytest.approx(200e-6)
+    # Status Return Level 2 -> 0 is answered; 0 -> 2 is not (level 0 received it).
+    assert answer(engine, write_packet(9, "Status Return Level", 0)) == [
+        protocol.status_packet(9, 0)]
+    assert answer(engine, write_packet(9, "Status Return Level", 2)) == []
+    assert servo.status_return_level == 2
+    # Baud Rate: answered at the rate the request came at, then deaf to it.
+    (reply,) = replies_to(engine, write_packet(9, "Baud Rate", 3), client_baud=57_600)
+    assert reply.data == protocol.status_packet(9, 0)
+    ping = protocol.instruction_packet(9, Instruction.PING)
+    assert replies_to(engine, ping, client_baud=57_600) == []
+    assert len(replies_to(engine, ping, client_baud=1_000_000)) == 1
+
+
+def test_a_factory_reset_is_answered_from_the_old_id_and_delay():
+    engine = make_engine(xm(5, registers={"Return Delay Time": 0, "Baud Rate": 3}))
+    (reply,) = replies_to(engine, protocol.instruction_packet(5, Instruction.FACTORY_RESET,
+                                                             b"\xff"), client_baud=1_000_000)
+    assert reply.data == protocol.status_packet(5, 0) and reply.return_delay_s == 0.0
+    servo = engine.servos[0]
+    assert (servo.id, servo.baud, servo.return_delay_s) == (1, 57_600, 500e-6)

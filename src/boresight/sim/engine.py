@@ -47,6 +47,26 @@ class Reply:
     servo_id: int
 
 
+@dataclass(frozen=True)
+class _Sender:
+    """How a servo frames its status, as it stood when the instruction arrived.
+
+    A servo prepares the status packet with the settings that received the
+    instruction: a Write that changes its ID, Status Return Level or Return
+    Delay Time is answered (or not) under the old ones, as ROBOTIS's SDK and
+    other drivers expect (the reply to a Baud Rate change also leaves at the
+    old rate: the wire uses the rate the request came at).
+    """
+
+    servo_id: int
+    status_return_level: int
+    return_delay_s: float
+
+    @classmethod
+    def of(cls, servo: Servo) -> _Sender:
+        return cls(servo.id, servo.status_return_level, servo.return_delay_s)
+
+
 class Engine:
     """The servos of :class:`~boresight.config.SimSettings` behind one bus.
 
@@ -143,23 +163,26 @@ class Engine:
             return []
         return handler(self, packet, target, by_id)
 
-    def _reply(self, servo: Servo, data: bytes) -> list[Reply]:
+    def _reply(self, servo: Servo, data: bytes, sender: _Sender | None = None) -> list[Reply]:
         """One servo's reply, through its faults (drop, corrupt, delay)."""
+        sender = sender or _Sender.of(servo)
         faults = self.faults_of(servo)
         if faults.drop_fraction and self._rng.random() < faults.drop_fraction:
             return []
         if faults.corrupt_fraction and self._rng.random() < faults.corrupt_fraction:
             data = _corrupt(data, self._rng)
-        return [Reply(data, servo.return_delay_s, faults.delay_ms / 1000.0, servo.id)]
+        return [Reply(data, sender.return_delay_s, faults.delay_ms / 1000.0, sender.servo_id)]
 
-    def _status(self, servo: Servo, error: int, params: bytes = b"", *,
-                level: int = 2) -> list[Reply]:
-        """A status packet, if the servo's Status Return Level allows (``level``:
-        0 for Ping, 1 for reads, 2 for everything else)."""
-        if servo.status_return_level < level:
+    def _status(self, servo: Servo, error: int, params: bytes = b"", *, level: int = 2,
+                sender: _Sender | None = None) -> list[Reply]:
+        """A status packet, if the Status Return Level allows (``level``: 0 for Ping,
+        1 for reads, 2 for everything else); ``sender``: the servo's framing when the
+        instruction arrived, if executing it may have changed it."""
+        sender = sender or _Sender.of(servo)
+        if sender.status_return_level < level:
             return []
-        return self._reply(servo, protocol.status_packet(servo.id, servo.error_byte(error),
-                                                         params))
+        return self._reply(servo, protocol.status_packet(sender.servo_id, servo.error_byte(error),
+                                                         params), sender)
 
     def _ping(self, packet: Packet, target: Servo | None, by_id: dict[int, Servo]):
         servos = [target] if target else [by_id[i] for i in sorted(by_id)]
@@ -189,14 +212,16 @@ class Engine:
             for servo in by_id.values():
                 method(servo, address, data)
             return []
-        return self._status(target, method(target, address, data))
+        sender = _Sender.of(target)
+        return self._status(target, method(target, address, data), sender=sender)
 
     def _action(self, packet: Packet, target: Servo | None, by_id: dict[int, Servo]):
         if target is None:
             for servo in by_id.values():
                 servo.action()
             return []
-        return self._status(target, target.action())
+        sender = _Sender.of(target)
+        return self._status(target, target.action(), sender=sender)
 
     def _factory_reset(self, packet: Packet, target: Servo | None, by_id: dict[int, Servo]):
         option = packet.params[0] if len(packet.params) == 1 else None
@@ -208,9 +233,8 @@ class Engine:
             return []
         if option is None:
             return self._status(target, StatusError.DATA_LENGTH_ERROR)
-        replies = self._status(target, 0)  # it answers with its old ID, then resets
-        error = target.factory_reset(option)
-        return self._status(target, error) if error else replies
+        sender = _Sender.of(target)
+        return self._status(target, target.factory_reset(option), sender=sender)
 
     def _reboot(self, packet: Packet, target: Servo | None, by_id: dict[int, Servo]):
         if target is None:
