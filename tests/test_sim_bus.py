@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
+import struct
+import termios
+import tty
 
 import dynamixel_sdk as sdk
 import pytest
@@ -12,7 +16,7 @@ from boresight.codes import BROADCAST_ID, STATUS_ALERT, Instruction, StatusError
 from boresight.errors import BusError
 from boresight.servo_models import model_by_name
 from boresight.sim import VirtualBus, protocol
-from boresight.sim.bus import _Wire
+from boresight.sim.bus import BOTHER, TCGETS2, _client_baud, _Wire
 from boresight.sim.engine import Reply
 
 XL430 = model_by_name("XL430-W250")
@@ -248,6 +252,53 @@ def test_the_sdk_changes_id_and_baud_as_on_hardware(client, bus):
     assert port.setBaudRate(57600)
     assert ph.ping(port, 7) == (1060, sdk.COMM_SUCCESS, 0)
     assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT  # still at 1 Mbps
+
+
+TCSETS2 = 0x402C542B
+CBAUD = 0o010017
+
+
+def set_speed_with_termios2(fd: int, baud: int) -> None:
+    """Set the line speed as Rust's ``serialport`` does: ``BOTHER`` and a number."""
+    raw = bytearray(fcntl.ioctl(fd, TCGETS2, bytes(44)))
+    cflag = struct.unpack_from("I", raw, 8)[0]
+    struct.pack_into("I", raw, 8, (cflag & ~CBAUD) | BOTHER)
+    struct.pack_into("II", raw, 36, baud, baud)
+    fcntl.ioctl(fd, TCSETS2, bytes(raw))
+
+
+def test_client_baud_reads_classic_termios_and_termios2():
+    master, slave = os.openpty()
+    try:
+        tty.setraw(slave)
+        attributes = termios.tcgetattr(slave)
+        attributes[4] = attributes[5] = termios.B57600
+        termios.tcsetattr(slave, termios.TCSANOW, attributes)
+        assert _client_baud(master) == 57600
+        set_speed_with_termios2(slave, 1_000_000)
+        assert termios.tcgetattr(master)[5] == BOTHER and _client_baud(master) == 1_000_000
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert _client_baud(master) is None
+
+
+def test_a_client_that_sets_its_rate_with_termios2_is_heard_at_that_rate():
+    servos = (config.SimServoSettings(1, XL430, registers={"Return Delay Time": 0}),
+              config.SimServoSettings(2, XL430, registers={"Return Delay Time": 0,
+                                                           "Baud Rate": 1}))
+    with VirtualBus(config.SimSettings(servos=servos, timing="instant")) as bus:
+        client = Client(bus.port)
+        try:
+            ph, port = client.ph, client.port
+            set_speed_with_termios2(port.ser.fileno(), 57600)
+            assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT
+            assert ph.ping(port, 2)[1] == sdk.COMM_SUCCESS
+            set_speed_with_termios2(port.ser.fileno(), 1_000_000)
+            assert ph.ping(port, 1)[1] == sdk.COMM_SUCCESS
+            assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
+        finally:
+            client.close()
 
 
 def test_realistic_timing_with_usb_latency_still_answers_the_sdk(patient_sdk):

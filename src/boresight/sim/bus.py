@@ -28,11 +28,13 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import fcntl
 import math
 import multiprocessing
 import os
 import select
 import signal
+import struct
 import sys
 import termios
 import threading
@@ -70,6 +72,11 @@ STOP_TIMEOUT_S = 5.0
 
 _TERMIOS_BAUD = {getattr(termios, name): int(name[1:]) for name in dir(termios)
                  if name.startswith("B") and name[1:].isdigit()}
+#: Linux: the speed field of a line whose rate was set as a number (termios2), and
+#: the ioctl that reads ``struct termios2`` (asm-generic numbering: x86, arm, riscv).
+BOTHER = 0o010000
+TCGETS2 = 0x802C542A
+_TERMIOS2 = struct.Struct("=4IB19sII")  # flags, c_line, c_cc, c_ispeed, c_ospeed
 
 
 class VirtualBus:
@@ -284,11 +291,20 @@ class _Wire:
 
 
 def _client_baud(master: int) -> int | None:
-    """The line speed the client set on the pty, bit/s (None if not a standard rate)."""
+    """The line speed the client set on the pty, bit/s (None if unknown).
+
+    A client that sets its rate through ``termios2`` (Rust's ``serialport``,
+    pyserial's custom rates, many C programs) leaves the placeholder ``BOTHER``
+    in the classic speed field; the real rate is then read with ``TCGETS2``.
+    """
     try:
-        return _TERMIOS_BAUD.get(termios.tcgetattr(master)[5])
-    except termios.error:
+        speed = termios.tcgetattr(master)[5]
+        if speed != BOTHER:
+            return _TERMIOS_BAUD.get(speed)
+        raw = fcntl.ioctl(master, TCGETS2, bytes(_TERMIOS2.size))
+    except (termios.error, OSError):
         return None
+    return _TERMIOS2.unpack(raw)[-1] or None
 
 
 def _serve(settings: SimSettings, baud: int, conn) -> None:
