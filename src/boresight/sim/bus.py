@@ -202,6 +202,11 @@ class VirtualBus:
         """Inject ``faults`` from now on, on the whole bus or on one servo."""
         self._call("faults", faults, servo_id)
 
+    def internal_errors(self) -> list[str]:
+        """Exceptions the bus caught while answering packets, one line each (a healthy
+        bus has none: whatever arrives, it answers as a servo would or stays silent)."""
+        return self._call("internal_errors")
+
     def latch_hardware_error(self, servo_id: int, bits: int) -> None:
         """Latch Hardware Error Status ``bits``: alert bit, torque off (bits in
         Shutdown), until Reboot."""
@@ -222,8 +227,10 @@ def _close_inherited_ttys() -> None:
                 os.close(int(name))
 
 
-def _control(engine: Engine, request: tuple) -> Any:
+def _control(engine: Engine, internal_errors: list[str], request: tuple) -> Any:
     kind, *args = request
+    if kind == "internal_errors":
+        return list(internal_errors)
     if kind == "goal_log":
         return list(engine.servo(args[0]).goal_log)
     if kind == "instruction_log":
@@ -329,6 +336,7 @@ def _serve(settings: SimSettings, baud: int, conn) -> None:
     os.set_blocking(master, False)
     wire = _Wire(master, settings)
     parser = PacketParser(protocol.BYTE_GAP_S if wire.realistic else INSTANT_BYTE_GAP_S)
+    internal_errors: list[str] = []
 
     def receive(wait_s: float) -> None:
         """Handle every byte the client has sent, waiting up to ``wait_s`` for the first."""
@@ -344,8 +352,10 @@ def _serve(settings: SimSettings, baud: int, conn) -> None:
             for packet in parser.feed(data, now_s):
                 try:
                     replies = engine.handle(packet, client_baud)
-                except Exception:  # a bus must outlive any packet: report it, go on
+                except Exception as error:  # a bus must outlive any packet: report it, go on
                     traceback.print_exc()
+                    internal_errors.append(f"{type(error).__name__}: {error} "
+                                           f"(instruction 0x{packet.instruction:02X})")
                     replies = []
                 wire.schedule(packet, replies, client_baud or baud, now_s)
             wait_s = 0.0
@@ -369,7 +379,7 @@ def _serve(settings: SimSettings, baud: int, conn) -> None:
                 # first, so a backdoor read sees what the wire delivered before it.
                 receive(CONTROL_SETTLE_S)
                 try:
-                    conn.send(("ok", _control(engine, request)))
+                    conn.send(("ok", _control(engine, internal_errors, request)))
                 except KeyError as error:
                     conn.send(("key_error", str(error.args[0]) if error.args else ""))
                 except Exception as error:

@@ -314,13 +314,16 @@ class Engine:
 
         Each servo appends ``error, id, data`` and the CRC of the packet so far;
         the first sends the header too. A servo that is missing, silent, or
-        whose part is dropped breaks the chain: the packet stops there.
+        whose part is dropped breaks the chain: the packet stops there. Reads
+        too long for one status packet's Length field get no answer.
         """
         servos = [by_id.get(servo_id) for servo_id, _, _ in reads]
         if not servos or servos[0] is None or any(
                 s is not None and s.model.fast_read_min_firmware > s.firmware for s in servos):
             return []
         length = 1 + sum(size + 4 for _, _, size in reads)
+        if length > protocol.MAX_STATUS_LENGTH:
+            return []  # no status packet can say that much: the servos stay silent
         packet = bytearray(protocol.HEADER + bytes([BROADCAST_ID])
                            + length.to_bytes(2, "little") + bytes([Instruction.STATUS]))
         crc = protocol.crc16(packet)

@@ -22,6 +22,8 @@ HEADER = b"\xff\xff\xfd\x00"
 BYTE_GAP_S = 1.5e-3
 #: Longest Length field the bus accepts (the SDK's packet buffers are 1 KiB).
 MAX_LENGTH = 1024
+#: Longest Length field a status packet can carry (two bytes).
+MAX_STATUS_LENGTH = 0xFFFF
 #: Bits on the wire per byte: start, 8 data, stop.
 BITS_PER_BYTE = 10
 
