@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
+import textwrap
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -76,3 +79,62 @@ def test_sim_rejects_bad_arguments_in_one_line(args, message):
                             capture_output=True, text=True, timeout=30)
     assert result.returncode == 1
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def children_of(pid: int) -> set[int]:
+    """PIDs of the live (non-zombie) children of process ``pid``."""
+    kids = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit() and process_state(int(entry))[1:] == ("alive", pid):
+            kids.add(int(entry))
+    return kids
+
+
+def process_state(pid: int) -> tuple[int, str, int | None]:
+    """``(pid, "alive" or "gone", parent pid)``; a zombie counts as gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as file:
+            fields = file.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return pid, "gone", None
+    return pid, "gone" if fields[0] in "ZX" else "alive", int(fields[1])
+
+
+def wait_until_gone(pid: int, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while process_state(pid)[1] == "alive":
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+# What starts a bus: the sim verb, and a unit opened on port "sim" (the driver's path).
+STARTERS = {
+    "boresight sim": [sys.executable, "-m", "boresight.cli", "sim", "--timing", "instant"],
+    'port = "sim"': [sys.executable, "-c", textwrap.dedent("""
+        import time
+        from boresight import config, unit
+        settings = config.load()
+        with unit.open_unit(settings, unit.pantilt_from_settings(settings), port="sim"):
+            print("unit open", flush=True)
+            time.sleep(120)
+        """)],
+}
+
+
+@pytest.mark.parametrize("starter", STARTERS)
+def test_the_bus_ends_by_itself_when_its_starter_is_killed(starter):
+    process = subprocess.Popen(STARTERS[starter], stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert process.stdout.readline()  # the bus is up
+        (bus_pid,) = children_of(process.pid)
+        process.kill()  # SIGKILL: no cleanup of any kind in the starter
+        process.wait()
+        assert wait_until_gone(bus_pid), f"bus process {bus_pid} outlived its starter"
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        process.stdout.close()

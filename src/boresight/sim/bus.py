@@ -21,13 +21,16 @@ back, on time:
 The bus process reads the client's line speed from the pty (the slave's
 termios settings are visible from the master): servos at another baud do not
 answer. Control (spy log, register backdoor, faults) goes over a pipe, so the
-client's busy-wait polling in the test process cannot starve the bus.
+client's busy-wait polling in the test process cannot starve the bus. The bus
+process ends by itself when the process that started it is gone, however it
+died (parent-death signal, the pipe closing, or being reparented).
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
+import ctypes
 import fcntl
 import math
 import multiprocessing
@@ -65,6 +68,8 @@ REPLY_SPIN_S = 200e-6
 REQUEST_SPIN_S = 400e-6
 #: How long the bus sleeps when nothing is due (it wakes on any byte or request), s.
 IDLE_WAIT_S = 0.5
+#: prctl option: the signal this process gets when its parent exits (Linux).
+PR_SET_PDEATHSIG = 1
 #: How long start() waits for the bus process to come up, s.
 START_TIMEOUT_S = 10.0
 #: How long stop() waits for it to exit before killing it, s.
@@ -123,8 +128,12 @@ class VirtualBus:
         method = "fork" if sys.platform.startswith("linux") else "spawn"
         context = multiprocessing.get_context(method)
         self._conn, child_conn = context.Pipe()
-        self._process = context.Process(target=_serve, args=(self.settings, self.baud, child_conn),
-                                        name="boresight-virtual-bus", daemon=True)
+        # A forked child inherits this end too; it closes it, so that the pipe reports
+        # EOF once this process is gone (a spawned child never had it).
+        inherited = self._conn if method == "fork" else None
+        self._process = context.Process(
+            target=_serve, args=(self.settings, self.baud, child_conn, os.getpid(), inherited),
+            name="boresight-virtual-bus", daemon=True)
         self._process.start()
         child_conn.close()
         try:
@@ -314,8 +323,31 @@ def _client_baud(master: int) -> int | None:
     return _TERMIOS2.unpack(raw)[-1] or None
 
 
-def _serve(settings: SimSettings, baud: int, conn) -> None:
-    """Body of the bus process."""
+def _end_with_parent(parent_pid: int) -> None:
+    """End this process (SystemExit) as soon as the process that started it is gone.
+
+    Linux sends the parent-death signal (``PR_SET_PDEATHSIG``, here SIGHUP) when
+    the *thread* that forked the bus exits, so the handler ends the bus only if
+    it has really been orphaned (reparented). The main loop makes the same check
+    on every wake-up, at least every :data:`IDLE_WAIT_S`, which covers a starter
+    thread that exits before its process and systems without the signal.
+    """
+    def on_parent_death(signum, frame) -> None:
+        if os.getppid() != parent_pid:
+            raise SystemExit(0)
+
+    signal.signal(signal.SIGHUP, on_parent_death)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGHUP, 0, 0, 0)
+    on_parent_death(signal.SIGHUP, None)  # gone already, before the signal was armed?
+
+
+def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=None) -> None:
+    """Body of the bus process (``inherited``: the parent's end of ``conn``'s pipe)."""
+    if inherited is not None:
+        inherited.close()
+    _end_with_parent(parent_pid)
     # Ctrl-C and SIGTERM reach the whole process group; the parent answers them by
     # unwinding (torque policy over this bus), then stops the bus itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -362,7 +394,7 @@ def _serve(settings: SimSettings, baud: int, conn) -> None:
 
     conn.send(("port", port))
     try:
-        while True:
+        while os.getppid() == parent_pid:
             timeout_s = wire.timeout_s(time.monotonic())
             readable, _, _ = select.select([master, conn], [], [],
                                            IDLE_WAIT_S if timeout_s is None else timeout_s)
