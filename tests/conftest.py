@@ -8,6 +8,10 @@ import time
 
 import pytest
 
+# Port "sim" starts a fresh virtual bus in every test, even while the developer runs a
+# `boresight sim --detach` unit (subprocesses inherit this).
+os.environ["BORESIGHT_SIM_ATTACH"] = "0"
+
 
 def _open_ttys() -> set[str]:
     """Targets of this process's open file descriptors that are ttys or ptys."""

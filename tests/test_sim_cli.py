@@ -16,6 +16,7 @@ import dynamixel_sdk as sdk
 import pytest
 
 from boresight.servo_models import model_by_name
+from boresight.sim import detached
 
 XL330 = model_by_name("XL330-M288")
 
@@ -138,3 +139,55 @@ def test_the_bus_ends_by_itself_when_its_starter_is_killed(starter):
             process.kill()
             process.wait()
         process.stdout.close()
+
+
+def boresight(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "boresight.cli", *args], capture_output=True,
+                          text=True, timeout=60)
+
+
+@pytest.fixture
+def own_runtime_dir(tmp_path, monkeypatch):
+    """A private runtime folder (no clash with the developer's own detached unit) and
+    attaching on; whatever happens, the detached bus is stopped after."""
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    monkeypatch.setenv(detached.ATTACH_ENV, "1")
+    yield tmp_path
+    boresight("sim", "--stop")
+
+
+def test_a_detached_unit_keeps_its_state_across_commands(own_runtime_dir):
+    started = boresight("sim", "--detach", "--json", "--timing", "instant")
+    assert started.returncode == 0, started.stderr
+    data = json.loads(started.stdout)
+    assert detached.running_port() == data["port"]
+    assert json.loads(detached.runtime_path().read_text())["pid"] == data["pid"]
+    again = boresight("sim", "--detach")
+    assert again.returncode == 1 and "already serves" in again.stderr
+    assert boresight("aim", "2.0", "0.5", "0.3").returncode == 0
+    status = json.loads(boresight("status", "--json").stdout)
+    pan, tilt = (joint["angle_deg"] for joint in status["joints"])
+    assert pan == pytest.approx(14.04, abs=0.1) and tilt == pytest.approx(6.50, abs=0.1)
+    stopped = boresight("sim", "--stop", "--json")
+    assert json.loads(stopped.stdout) == {"stopped": True, "port": data["port"],
+                                          "pid": data["pid"]}
+    assert wait_until_gone(data["pid"])
+    assert detached.running_port() is None and not detached.runtime_path().exists()
+    # Back to a fresh bus per command.
+    status = json.loads(boresight("status", "--json").stdout)
+    assert [joint["angle_deg"] for joint in status["joints"]] == [0.0, 0.0]
+    assert boresight("sim", "--stop").stdout == "no detached virtual bus is running\n"
+
+
+def test_attaching_is_off_in_tests_and_a_stale_record_is_ignored(own_runtime_dir, monkeypatch):
+    detached.record(detached.DetachedBus(pid=2**22 + 1, port="/dev/pts/999", baud=57600))
+    assert detached.running() is None and detached.running_port() is None
+    live = detached.DetachedBus(pid=os.getpid(), port="/dev/null", baud=57600)
+    detached.record(live)
+    assert detached.running_port() == "/dev/null"
+    monkeypatch.setenv(detached.ATTACH_ENV, "0")
+    assert detached.running() == live and detached.running_port() is None
+    detached.forget(os.getpid() + 1)
+    assert detached.runtime_path().exists()
+    detached.forget(os.getpid())
+    assert not detached.runtime_path().exists()

@@ -301,11 +301,13 @@ class Bus:
             Port missing, permission denied, busy, or the baud unsupported.
         """
         if self.requested_port == "sim":
-            from boresight.sim import VirtualBus
+            from boresight.sim import VirtualBus, detached
 
-            self.sim = VirtualBus(self.sim_settings, self.baud)
-            self.sim.start()
-            self.port_name = self.sim.port
+            self.port_name = detached.running_port()  # `boresight sim --detach`, if it runs
+            if self.port_name is None:
+                self.sim = VirtualBus(self.sim_settings, self.baud)
+                self.sim.start()
+                self.port_name = self.sim.port
         try:
             self.port_handler = _PortHandler(self.port_name, self._reply_margin_ms())
             self.set_baud(self.baud)
