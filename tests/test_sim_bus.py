@@ -6,6 +6,7 @@ import fcntl
 import os
 import struct
 import termios
+import time
 import tty
 
 import dynamixel_sdk as sdk
@@ -18,6 +19,7 @@ from boresight.servo_models import model_by_name
 from boresight.sim import VirtualBus, protocol
 from boresight.sim.bus import BOTHER, TCGETS2, _client_baud, _Wire
 from boresight.sim.engine import Reply
+from boresight.sim.host_latency import SPIN_DEFAULT_S, SPIN_MARGIN_S, SPIN_MAX_S, SPIN_MIN_S
 
 XL430 = model_by_name("XL430-W250")
 GOAL = XL430.item("Goal Position").address
@@ -345,22 +347,39 @@ def test_stop_is_clean_and_idempotent():
         bus.goal_log(1)
 
 
-def test_wire_polls_before_a_reply_is_due_and_after_it_is_sent():
-    from boresight.sim import bus as sim_bus
+def test_a_realistic_bus_measures_its_own_wake_up_lateness(bus):
+    with VirtualBus(sim_settings("realistic")) as realistic:
+        deadline = time.monotonic() + 10.0
+        figures = realistic.host_latency()
+        while not (figures["wake_short_s"] > 0 and figures["wake_long_s"] > 0):
+            assert time.monotonic() < deadline, figures
+            time.sleep(0.05)
+            figures = realistic.host_latency()
+        assert SPIN_MIN_S <= figures["reply_spin_s"] <= SPIN_MAX_S
+    # Instant timing replies at once: nothing to measure.
+    assert bus.host_latency() == {"wake_short_s": 0.0, "wake_long_s": 0.0,
+                                  "reply_spin_s": SPIN_DEFAULT_S}
 
+
+def test_wire_sleeps_until_its_measured_poll_before_a_reply_and_never_polls_idle():
     received, master = os.pipe()  # the wire only writes to its fd
     try:
         wire = _Wire(master, sim_settings("realistic"))
         assert wire.timeout_s(0.0) is None  # idle: sleep until a byte comes
+        for _ in range(20):
+            wire.latency.record_wait(1e-3, 1e-3 + 40e-6)
+        spin = wire.latency.spin_s()
+        assert spin == pytest.approx(40e-6 + SPIN_MARGIN_S)
         wire.pending.append((1.0, b"reply"))
-        assert wire.timeout_s(0.5) == pytest.approx(0.5 - sim_bus.REPLY_SPIN_S)
-        assert wire.timeout_s(1.0 - sim_bus.REPLY_SPIN_S / 2) == 0.0
+        assert wire.timeout_s(0.5) == pytest.approx(0.5 - spin)
+        assert wire.timeout_s(1.0 - spin / 2) == 0.0
         wire.flush(0.999)
         assert list(wire.pending) == [(1.0, b"reply")]  # never early
         wire.flush(1.0)
         assert os.read(received, 16) == b"reply" and not wire.pending
-        assert wire.timeout_s(1.0 + sim_bus.REQUEST_SPIN_S / 2) == 0.0
-        assert wire.timeout_s(1.0 + sim_bus.REQUEST_SPIN_S * 2) is None
+        # No poll after a reply: on a small machine that CPU is the one the pty's
+        # kernel worker needs to deliver the reply, and the client to read it.
+        assert wire.timeout_s(1.0 + 1e-6) is None
         instant = _Wire(master, sim_settings("instant"))
         instant.flush(1.0)
         assert instant.timeout_s(1.0) is None

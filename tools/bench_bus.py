@@ -19,15 +19,30 @@ one control cycle: a GroupSyncWrite of Goal Position to every servo, then a
    SDK's (target <= 1.2). Medians, because one lost reply costs the SDK's 34 ms
    timeout, as much as 100 whole cycles, and strikes either side at random.
 
-Every figure is the best of ``--repeat`` runs (the machine is shared). Run::
+4. Reply timing after an idle gap (issue 10): a raw client pings one servo
+   (Return Delay Time 0) at 57600 bit/s and 1 Mbps, after idle gaps of 0, 5
+   and 50 ms, and measures the delay from the end of the request (its write
+   plus its wire time) to the first reply byte it can read, against the wire
+   model (Return Delay Time + the reply's wire time: the bus hands the status
+   packet over whole when its last byte would have arrived). p50/p99/max of
+   the delay's excess over the model; target p99 within 0.2 ms on an idle
+   machine. The bus's own measurement of its wake-up lateness (what it takes
+   out, and how long it polls before a reply) is printed with each row.
 
-    python tools/bench_bus.py [--cycles 2000] [--repeat 3]
+Every figure is the best of ``--repeat`` runs (the machine is shared), except
+the reply timing, which pools every sample. Run::
+
+    python tools/bench_bus.py [--cycles 2000] [--repeat 3] [--replies 300] [--reply-only]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import termios
 import time
+import tty
 from collections.abc import Callable
 
 import dynamixel_sdk as sdk
@@ -185,11 +200,76 @@ def measure_driver(cycles: int, repeat: int, timing: str, fast: bool
             sum(r[2] for r in runs), sum(r[3] for r in runs))
 
 
+REPLY_BAUDS = (57_600, 1_000_000)
+IDLE_GAPS_S = (0.0, 5e-3, 50e-3)
+
+
+def reply_delays_s(baud: int, idle_gap_s: float, count: int) -> tuple[np.ndarray, float, dict]:
+    """Ping one servo ``count`` times, ``idle_gap_s`` apart, through a raw pty client.
+
+    Returns
+    -------
+    (delays from each request's end to its first reply byte, s; the wire model of
+    that delay, s; the bus's :meth:`VirtualBus.host_latency` figures after the run)
+    """
+    servo = config.SimServoSettings(1, MODEL, registers={"Return Delay Time": 0})
+    ping = protocol.instruction_packet(1, Instruction.PING)
+    reply_bytes = len(protocol.status_packet(1, 0, bytes(3)))
+    request_s = protocol.wire_time_s(len(ping), baud)
+    model_s = protocol.wire_time_s(reply_bytes, baud)  # + Return Delay Time 0
+    delays = []
+    with VirtualBus(config.SimSettings(servos=(servo,), timing="realistic"), baud) as bus:
+        fd = os.open(bus.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            tty.setraw(fd)
+            attributes = termios.tcgetattr(fd)
+            attributes[4] = attributes[5] = getattr(termios, f"B{baud}")
+            termios.tcsetattr(fd, termios.TCSANOW, attributes)
+            for _ in range(count):
+                if idle_gap_s:
+                    time.sleep(idle_gap_s)
+                start_s = time.monotonic()
+                os.write(fd, ping)
+                received = b""
+                while not received:  # poll, as the SDK does: no wake-up of ours counted
+                    with contextlib.suppress(BlockingIOError):
+                        received = os.read(fd, 64)
+                delays.append(time.monotonic() - start_s - request_s)
+                while len(received) < reply_bytes:
+                    with contextlib.suppress(BlockingIOError):
+                        received += os.read(fd, 64)
+        finally:
+            os.close(fd)
+        figures = bus.host_latency()
+    return np.array(delays), model_s, figures
+
+
+def print_reply_timing(count: int) -> None:
+    print(f"reply timing: delay from a request's end to the first reply byte, minus the "
+          f"wire model; {count} pings per row (Return Delay Time 0; target p99 <= 0.2 ms "
+          f"on an idle machine; load average {os.getloadavg()[0]:.2f}):")
+    for baud in REPLY_BAUDS:
+        for gap_s in IDLE_GAPS_S:
+            delays_s, model_s, figures = reply_delays_s(baud, gap_s, count)
+            excess_ms = (delays_s - model_s) * 1e3
+            p50, p99 = np.percentile(excess_ms, [50, 99])
+            print(f"  {baud:>7} bit/s, idle {gap_s * 1e3:2.0f} ms: model {model_s * 1e3:5.3f} ms, "
+                  f"excess p50 {p50:+6.3f} p99 {p99:+6.3f} max {excess_ms.max():+6.3f} ms "
+                  f"(bus: wake-up {figures['wake_short_s'] * 1e6:.0f}/"
+                  f"{figures['wake_long_s'] * 1e6:.0f} us short/long, "
+                  f"final poll {figures['reply_spin_s'] * 1e6:.0f} us)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=2000)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--replies", type=int, default=300, help="pings per reply-timing row")
+    parser.add_argument("--reply-only", action="store_true", help="only the reply timing")
     args = parser.parse_args()
+    print_reply_timing(args.replies)
+    if args.reply_only:
+        return
     n = len(SERVO_IDS)
     for fast in (False, True):
         read = "fast sync read" if fast else "sync read"

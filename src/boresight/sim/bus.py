@@ -8,15 +8,16 @@ back, on time:
 
 - ``instant``: replies as soon as the packet is in (plus injected delays);
 - ``realistic``: a reply is written no earlier than the request's end on a
-  real wire at the servo's baud (10 bits per byte, counted from when the bus
-  read the request's first byte), plus Return Delay Time, plus the reply's own
+  real wire at the servo's baud (10 bits per byte, counted from when the
+  request's first byte came in), plus Return Delay Time, plus the reply's own
   wire time; packets follow each other on the half-duplex bus (a request sent
   right after another starts when that one ends); an optional USB latency is
-  added before bytes reach the client. The bus polls for the last
-  :data:`REPLY_SPIN_S` before a reply is due, so replies leave on time rather
-  than a sleep's wake-up later, and for :data:`REQUEST_SPIN_S` after one, so
-  the next request is read as soon as it is in. Each pty hop (request in, reply out) still adds
-  the kernel's flip-buffer latency, tens of microseconds, that no real wire has.
+  added before bytes reach the client. The bus waits in the kernel and
+  measures how late it wakes (:mod:`~boresight.sim.host_latency`): a request
+  that woke it is dated that much earlier, and it polls only for the last
+  stretch before a reply is due, as long as its measured lateness needs. Each
+  pty hop (request in, reply out) still adds the kernel's flip-buffer
+  latency, tens of microseconds, that no real wire has.
 
 The bus process reads the client's line speed from the pty (the slave's
 termios settings are visible from the master): servos at another baud do not
@@ -32,7 +33,6 @@ import collections
 import contextlib
 import ctypes
 import fcntl
-import math
 import multiprocessing
 import os
 import select
@@ -51,6 +51,7 @@ from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
 from boresight.sim import protocol
 from boresight.sim.engine import Engine
+from boresight.sim.host_latency import HostLatency
 from boresight.sim.protocol import PacketParser
 
 #: Gap rule inside a packet in instant timing: generous, the machine may be loaded, s.
@@ -59,17 +60,13 @@ INSTANT_BYTE_GAP_S = 0.1
 BUS_NICENESS = -10
 #: How long a control request waits for client bytes still in flight in the pty, s.
 CONTROL_SETTLE_S = 1e-3
-#: The last stretch before a reply is due is polled, not slept: a timed sleep wakes
-#: up to ~0.1 ms late (timer slack, scheduler), which would add to every reply, s.
-REPLY_SPIN_S = 200e-6
-#: After a reply (realistic timing) the bus polls this long for the client's next
-#: request, which then is read without a process wake-up's delay (tens of
-#: microseconds, more under load) that the wire model would count as wire time, s.
-REQUEST_SPIN_S = 400e-6
-#: How long the bus sleeps when nothing is due (it wakes on any byte or request), s.
+#: How long the bus sleeps when nothing is due in instant timing (it wakes on any
+#: byte or request; realistic timing waits as :mod:`~boresight.sim.host_latency` says), s.
 IDLE_WAIT_S = 0.5
-#: prctl option: the signal this process gets when its parent exits (Linux).
+#: prctl options (Linux): the signal this process gets when its parent exits; how
+#: much the kernel may pad a timed wait (timer slack), ns.
 PR_SET_PDEATHSIG = 1
+PR_SET_TIMERSLACK = 29
 #: How long start() waits for the bus process to come up, s.
 START_TIMEOUT_S = 10.0
 #: How long stop() waits for it to exit before killing it, s.
@@ -211,6 +208,13 @@ class VirtualBus:
         """Inject ``faults`` from now on, on the whole bus or on one servo."""
         self._call("faults", faults, servo_id)
 
+    def host_latency(self) -> dict[str, float]:
+        """What the bus measured of its own wake-up lateness, s: ``wake_short_s``,
+        ``wake_long_s`` (taken out of a request's arrival after a short or a long
+        sleep) and ``reply_spin_s`` (how long it polls before a reply is due); see
+        :mod:`boresight.sim.host_latency`."""
+        return self._call("host_latency")
+
     def internal_errors(self) -> list[str]:
         """Exceptions the bus caught while answering packets, one line each (a healthy
         bus has none: whatever arrives, it answers as a servo would or stays silent)."""
@@ -236,10 +240,12 @@ def _close_inherited_ttys() -> None:
                 os.close(int(name))
 
 
-def _control(engine: Engine, internal_errors: list[str], request: tuple) -> Any:
+def _control(engine: Engine, wire: _Wire, internal_errors: list[str], request: tuple) -> Any:
     kind, *args = request
     if kind == "internal_errors":
         return list(internal_errors)
+    if kind == "host_latency":
+        return wire.latency.figures()
     if kind == "goal_log":
         return list(engine.servo(args[0]).goal_log)
     if kind == "instruction_log":
@@ -262,13 +268,14 @@ def _control(engine: Engine, internal_errors: list[str], request: tuple) -> Any:
 class _Wire:
     """Schedules replies on the (virtual) wire and writes them to the pty master."""
 
-    def __init__(self, master: int, settings: SimSettings):
+    def __init__(self, master: int, settings: SimSettings,
+                 latency: HostLatency | None = None):
         self.master = master
+        self.latency = latency or HostLatency()
         self.realistic = settings.timing == "realistic"
         self.usb_latency_s = settings.usb_latency_ms / 1000.0
         self.pending: collections.deque[tuple[float, bytes]] = collections.deque()
         self.free_s = 0.0  # when the bus is next idle (realistic timing)
-        self.sent_s = -math.inf  # when the last reply was written
 
     def schedule(self, packet: protocol.Packet, replies, baud: int, now_s: float) -> None:
         if not self.realistic:
@@ -284,13 +291,11 @@ class _Wire:
             self.pending.append((self.free_s + self.usb_latency_s, reply.data))
 
     def timeout_s(self, now_s: float) -> float | None:
-        """How long the bus may sleep, s: until :data:`REPLY_SPIN_S` before the next
-        reply is due; 0 (poll) for :data:`REQUEST_SPIN_S` after a reply in realistic
-        timing; None (until a byte or request comes) otherwise."""
+        """How long the bus may sleep, s: until the measured spin
+        (:meth:`HostLatency.spin_s`) before the next reply is due, then 0 (poll);
+        None (until a byte or request comes) when no reply is pending."""
         if self.pending:
-            return max(0.0, min(t for t, _ in self.pending) - now_s - REPLY_SPIN_S)
-        if self.realistic and now_s - self.sent_s < REQUEST_SPIN_S:
-            return 0.0
+            return max(0.0, min(t for t, _ in self.pending) - now_s - self.latency.spin_s())
         return None
 
     def flush(self, now_s: float) -> None:
@@ -300,7 +305,6 @@ class _Wire:
                 # Nobody reads the port: the bytes are lost, as on a bus.
                 with contextlib.suppress(OSError):
                     os.write(self.master, data)
-                self.sent_s = now_s
             else:
                 still.append((due_s, data))
         self.pending = still
@@ -343,6 +347,13 @@ def _end_with_parent(parent_pid: int) -> None:
     on_parent_death(signal.SIGHUP, None)  # gone already, before the signal was armed?
 
 
+def _set_timer_slack() -> None:
+    """Let timed waits end when asked (Linux pads them by 50 us by default)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
+
+
 def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=None) -> None:
     """Body of the bus process (``inherited``: the parent's end of ``conn``'s pipe)."""
     if inherited is not None:
@@ -365,13 +376,17 @@ def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=No
     except Exception as error:  # report any start-up failure to the parent
         conn.send(("error", f"{type(error).__name__}: {error}"))
         return
+    if settings.timing == "realistic":
+        _set_timer_slack()
+    latency = HostLatency()
     os.set_blocking(master, False)
-    wire = _Wire(master, settings)
+    wire = _Wire(master, settings, latency)
     parser = PacketParser(protocol.BYTE_GAP_S if wire.realistic else INSTANT_BYTE_GAP_S)
     internal_errors: list[str] = []
 
-    def receive(wait_s: float) -> None:
-        """Handle every byte the client has sent, waiting up to ``wait_s`` for the first."""
+    def receive(wait_s: float, woke_late_s: float = 0.0) -> None:
+        """Handle every byte the client has sent, waiting up to ``wait_s`` for the first;
+        ``woke_late_s``: how long before it was read the first byte was in (s)."""
         while select.select([master], [], [], wait_s)[0]:
             try:
                 data = os.read(master, 4096)
@@ -379,7 +394,8 @@ def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=No
                 return
             if not data:
                 return
-            now_s = time.monotonic()
+            now_s = time.monotonic() - woke_late_s
+            woke_late_s = 0.0
             client_baud = _client_baud(master)
             for packet in parser.feed(data, now_s):
                 try:
@@ -395,11 +411,19 @@ def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=No
     conn.send(("port", port))
     try:
         while os.getppid() == parent_pid:
-            timeout_s = wire.timeout_s(time.monotonic())
-            readable, _, _ = select.select([master, conn], [], [],
-                                           IDLE_WAIT_S if timeout_s is None else timeout_s)
+            start_s = time.monotonic()
+            timeout_s = wire.timeout_s(start_s)
+            if timeout_s is not None:
+                wait_s = timeout_s
+            else:
+                wait_s = latency.idle_wait_s() if wire.realistic else IDLE_WAIT_S
+            readable, _, _ = select.select([master, conn], [], [], wait_s)
+            blocked_s = time.monotonic() - start_s
+            if not readable and wait_s > 0.0:
+                latency.record_wait(wait_s, blocked_s)
             if master in readable:
-                receive(0.0)
+                # The wake-up from a sleep is not wire time.
+                receive(0.0, latency.wake_s(blocked_s) if wire.realistic else 0.0)
             if conn in readable:
                 try:
                     request = conn.recv()
@@ -411,7 +435,7 @@ def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=No
                 # first, so a backdoor read sees what the wire delivered before it.
                 receive(CONTROL_SETTLE_S)
                 try:
-                    conn.send(("ok", _control(engine, internal_errors, request)))
+                    conn.send(("ok", _control(engine, wire, internal_errors, request)))
                 except KeyError as error:
                     conn.send(("key_error", str(error.args[0]) if error.args else ""))
                 except Exception as error:
