@@ -14,8 +14,9 @@ from contextlib import contextmanager
 
 import dynamixel_sdk as sdk
 import pytest
+from dynamixel_easy_sdk import Connector
 
-from boresight.servo_models import model_by_name
+from boresight.servo_models import MODELS, model_by_name
 from boresight.sim import detached
 
 XL330 = model_by_name("XL330-M288")
@@ -191,3 +192,87 @@ def test_attaching_is_off_in_tests_and_a_stale_record_is_ignored(own_runtime_dir
     assert detached.runtime_path().exists()
     detached.forget(os.getpid())
     assert not detached.runtime_path().exists()
+
+
+def ok(result) -> bool:
+    """An SDK call's (comm result, error) or (value, comm result, error): clean?"""
+    return tuple(result[-2:]) == (sdk.COMM_SUCCESS, 0)
+
+
+@pytest.mark.parametrize("model", MODELS, ids=[m.name for m in MODELS])
+def test_the_official_sdks_own_calls_run_clean_against_boresight_sim(model):
+    servos = [f"{i}:{model.name}:Return_Delay_Time=0" for i in (1, 2)]
+    with running_sim("--json", "--servo", servos[0], "--servo", servos[1]) as process:
+        first = json.loads(process.stdout.readline())
+        assert first["timing"] == "realistic"
+        item = model.item
+        port = sdk.PortHandler(first["port"])
+        assert port.openPort() and port.setBaudRate(first["baud"])
+        try:
+            ph = sdk.PacketHandler(2.0)
+            assert ph.ping(port, 1) == (model.number, sdk.COMM_SUCCESS, 0)
+            assert ph.broadcastPing(port) == ({1: [model.number, 52], 2: [model.number, 52]},
+                                              sdk.COMM_SUCCESS)
+            # Single items of each size, and Reg Write + Action.
+            led, gain = item("LED").address, item("Position P Gain").address
+            goal, present = item("Goal Position").address, item("Present Position").address
+            torque = item("Torque Enable").address
+            assert ok(ph.write1ByteTxRx(port, 1, led, 1))
+            assert ph.read1ByteTxRx(port, 1, led) == (1, sdk.COMM_SUCCESS, 0)
+            assert ok(ph.write2ByteTxRx(port, 1, gain, 500))
+            assert ph.read2ByteTxRx(port, 1, gain) == (500, sdk.COMM_SUCCESS, 0)
+            for servo_id in (1, 2):
+                assert ok(ph.write1ByteTxRx(port, servo_id, torque, 1))
+            assert ok(ph.write4ByteTxRx(port, 1, goal, 2100))
+            assert ph.read4ByteTxRx(port, 1, goal) == (2100, sdk.COMM_SUCCESS, 0)
+            assert ok(ph.regWriteTxRx(port, 2, goal, 4, list((2000).to_bytes(4, "little"))))
+            # Broadcast, as Reg Write is meant to be used: the SDK does not wait for the
+            # status of a unicast Action, so it would read it as the next call's reply.
+            assert ph.action(port, sdk.BROADCAST_ID) == sdk.COMM_SUCCESS
+            assert ph.read4ByteTxRx(port, 2, goal) == (2000, sdk.COMM_SUCCESS, 0)
+            # The group calls: sync and bulk, write and read, plain and fast.
+            sync_write = sdk.GroupSyncWrite(port, ph, goal, 4)
+            for servo_id, ticks in ((1, 2048), (2, 2049)):
+                assert sync_write.addParam(servo_id, list(ticks.to_bytes(4, "little")))
+            assert sync_write.txPacket() == sdk.COMM_SUCCESS
+            sync_read = sdk.GroupSyncRead(port, ph, goal, 4)
+            assert sync_read.addParam(1) and sync_read.addParam(2)
+            for read in (sync_read.txRxPacket, sync_read.fastSyncRead):
+                assert read() == sdk.COMM_SUCCESS
+                assert [sync_read.getData(i, goal, 4) for i in (1, 2)] == [2048, 2049]
+            bulk_write = sdk.GroupBulkWrite(port, ph)
+            assert bulk_write.addParam(1, led, 1, [0])
+            assert bulk_write.addParam(2, goal, 4, list((2050).to_bytes(4, "little")))
+            assert bulk_write.txPacket() == sdk.COMM_SUCCESS
+            bulk_read = sdk.GroupBulkRead(port, ph)
+            assert bulk_read.addParam(1, led, 1) and bulk_read.addParam(2, goal, 4)
+            for read in (bulk_read.txRxPacket, bulk_read.fastBulkRead):
+                assert read() == sdk.COMM_SUCCESS
+                assert (bulk_read.getData(1, led, 1), bulk_read.getData(2, goal, 4)) == (0, 2050)
+            assert ph.read4ByteTxRx(port, 1, present)[1:] == (sdk.COMM_SUCCESS, 0)
+            # Torque off, then the instructions that change the servo itself.
+            for servo_id in (1, 2):
+                assert ok(ph.write1ByteTxRx(port, servo_id, torque, 0))
+            assert ok(ph.clearMultiTurn(port, 1))
+            assert ok(ph.write1ByteTxRx(port, 2, item("ID").address, 7))
+            assert ph.ping(port, 7) == (model.number, sdk.COMM_SUCCESS, 0)
+            assert ok(ph.reboot(port, 7))
+            assert ph.read1ByteTxRx(port, 1, led)[0] == 0 and ok(ph.ping(port, 7))
+            assert ok(ph.write1ByteTxRx(port, 7, item("Return Delay Time").address, 10))
+            assert ok(ph.factoryReset(port, 7, 0x02))  # all but ID and baud
+            assert ph.read1ByteTxRx(port, 7, item("Return Delay Time").address)[0] == 250
+            assert ok(ph.factoryReset(port, 1, 0x01))  # all but ID: back to 57600 bit/s
+            assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT
+            assert port.setBaudRate(57600) and ok(ph.ping(port, 1))
+        finally:
+            port.closePort()
+        # The Easy SDK (inside dynamixel-sdk) renumbers a servo as ROBOTIS ships it.
+        connector = Connector(first["port"], first["baud"])
+        try:
+            motor = connector.createMotor(7)
+            motor.changeID(9)
+            assert connector.ping(9) == model.number
+        finally:
+            connector.closePort()
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(10) == 0
