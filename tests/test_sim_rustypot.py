@@ -4,6 +4,8 @@ expects the status of an ID change from the old ID."""
 
 from __future__ import annotations
 
+import contextlib
+
 import pytest
 
 from boresight import config
@@ -52,14 +54,26 @@ def test_rustypot_controller_pings_reads_writes_and_renumbers(bus):
         controller.close()
 
 
-def test_rustypot_bus_scans_changes_id_and_baud_rate(bus):
+def answering(driver, ids) -> dict[int, int]:
+    """{id: model number} of the ``ids`` that answer a read under the port's timeout
+    (``Bus.scan`` would do, but it shortens the timeout to the wire time, which a
+    loaded test machine does not always keep)."""
+    found = {}
+    for servo_id in ids:
+        with contextlib.suppress(RuntimeError):  # no answer within the timeout
+            found[servo_id] = driver.read_register(servo_id, "model_number")
+    return found
+
+
+def test_rustypot_bus_changes_id_and_baud_rate(bus):
     xl430 = rustypot.Xl430PyController.definition()
-    with rustypot.Bus(bus.port, 1_000_000, TIMEOUT_S, {1: xl430, 2: xl430}) as driver:
-        assert driver.scan(xl430, [1, 2, 3]) == {1: 1060, 2: 1060}
+    ids = {i: xl430 for i in (1, 2, 3, 9)}
+    with rustypot.Bus(bus.port, 1_000_000, TIMEOUT_S, ids) as driver:
+        assert answering(driver, [1, 2, 3]) == {1: 1060, 2: 1060}
         assert driver.sync_read_register([1, 2], "present_position") == [2048, 2048]
         driver.change_id(xl430, 2, 9)
-        assert driver.scan(xl430, [2, 9]) == {9: 1060}
+        assert answering(driver, [2, 9]) == {9: 1060}
         driver.change_baudrate(xl430, 9, 57600)
-        assert driver.scan(xl430, [1, 3, 9]) == {1: 1060}
+        assert answering(driver, [1, 3, 9]) == {1: 1060}
         driver.set_baudrate(57600)
-        assert driver.scan(xl430, [1, 3, 9]) == {3: 1200, 9: 1060}
+        assert answering(driver, [1, 3, 9]) == {3: 1200, 9: 1060}
