@@ -6,6 +6,7 @@ import fcntl
 import os
 import struct
 import termios
+import threading
 import time
 import tty
 
@@ -332,6 +333,25 @@ def test_realistic_schedule_is_wire_time_plus_return_delay():
     # The next request cannot start before the bus is free.
     wire.schedule(request, [], 1_000_000, 5.0)
     assert wire.free_s == pytest.approx(second_end + 16 * byte_s)
+
+
+def test_a_bus_started_by_a_thread_that_ends_keeps_serving():
+    # Linux sends the parent-death signal when the starting *thread* exits; the bus
+    # must end only when the starting process is gone.
+    started = []
+    starter = threading.Thread(target=lambda: started.append(VirtualBus(sim_settings()).start()))
+    starter.start()
+    starter.join()
+    (bus,) = started
+    try:
+        client = Client(bus.port)
+        try:
+            assert [client.ph.ping(client.port, 1)[1] for _ in range(3)] == [sdk.COMM_SUCCESS] * 3
+        finally:
+            client.close()
+        assert bus.alive
+    finally:
+        bus.stop()
 
 
 def test_stop_is_clean_and_idempotent():
