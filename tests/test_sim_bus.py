@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
+import struct
+import termios
+import threading
+import time
+import tty
 
 import dynamixel_sdk as sdk
 import pytest
@@ -12,8 +18,9 @@ from boresight.codes import BROADCAST_ID, STATUS_ALERT, Instruction, StatusError
 from boresight.errors import BusError
 from boresight.servo_models import model_by_name
 from boresight.sim import VirtualBus, protocol
-from boresight.sim.bus import _Wire
+from boresight.sim.bus import BOTHER, TCGETS2, _client_baud, _Wire
 from boresight.sim.engine import Reply
+from boresight.sim.host_latency import SPIN_DEFAULT_S, SPIN_MARGIN_S, SPIN_MAX_S, SPIN_MIN_S
 
 XL430 = model_by_name("XL430-W250")
 GOAL = XL430.item("Goal Position").address
@@ -237,6 +244,66 @@ def test_client_at_another_baud_gets_no_answer(bus):
         client.close()
 
 
+def test_the_sdk_changes_id_and_baud_as_on_hardware(client, bus):
+    ph, port = client.ph, client.port
+    id_address, baud_address = XL430.item("ID").address, XL430.item("Baud Rate").address
+    assert ph.write1ByteTxRx(port, 2, id_address, 7) == (sdk.COMM_SUCCESS, 0)
+    assert ph.ping(port, 7)[1] == sdk.COMM_SUCCESS
+    assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
+    assert ph.write1ByteTxRx(port, 7, baud_address, 1) == (sdk.COMM_SUCCESS, 0)  # at 1 Mbps
+    assert ph.ping(port, 7)[1] == sdk.COMM_RX_TIMEOUT
+    assert port.setBaudRate(57600)
+    assert ph.ping(port, 7) == (1060, sdk.COMM_SUCCESS, 0)
+    assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT  # still at 1 Mbps
+
+
+TCSETS2 = 0x402C542B
+CBAUD = 0o010017
+
+
+def set_speed_with_termios2(fd: int, baud: int) -> None:
+    """Set the line speed as Rust's ``serialport`` does: ``BOTHER`` and a number."""
+    raw = bytearray(fcntl.ioctl(fd, TCGETS2, bytes(44)))
+    cflag = struct.unpack_from("I", raw, 8)[0]
+    struct.pack_into("I", raw, 8, (cflag & ~CBAUD) | BOTHER)
+    struct.pack_into("II", raw, 36, baud, baud)
+    fcntl.ioctl(fd, TCSETS2, bytes(raw))
+
+
+def test_client_baud_reads_classic_termios_and_termios2():
+    master, slave = os.openpty()
+    try:
+        tty.setraw(slave)
+        attributes = termios.tcgetattr(slave)
+        attributes[4] = attributes[5] = termios.B57600
+        termios.tcsetattr(slave, termios.TCSANOW, attributes)
+        assert _client_baud(master) == 57600
+        set_speed_with_termios2(slave, 1_000_000)
+        assert termios.tcgetattr(master)[5] == BOTHER and _client_baud(master) == 1_000_000
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert _client_baud(master) is None
+
+
+def test_a_client_that_sets_its_rate_with_termios2_is_heard_at_that_rate():
+    servos = (config.SimServoSettings(1, XL430, registers={"Return Delay Time": 0}),
+              config.SimServoSettings(2, XL430, registers={"Return Delay Time": 0,
+                                                           "Baud Rate": 1}))
+    with VirtualBus(config.SimSettings(servos=servos, timing="instant")) as bus:
+        client = Client(bus.port)
+        try:
+            ph, port = client.ph, client.port
+            set_speed_with_termios2(port.ser.fileno(), 57600)
+            assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT
+            assert ph.ping(port, 2)[1] == sdk.COMM_SUCCESS
+            set_speed_with_termios2(port.ser.fileno(), 1_000_000)
+            assert ph.ping(port, 1)[1] == sdk.COMM_SUCCESS
+            assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
+        finally:
+            client.close()
+
+
 def test_realistic_timing_with_usb_latency_still_answers_the_sdk(patient_sdk):
     with VirtualBus(sim_settings("realistic", usb_latency_ms=16.0)) as bus:
         client = Client(bus.port)
@@ -268,6 +335,25 @@ def test_realistic_schedule_is_wire_time_plus_return_delay():
     assert wire.free_s == pytest.approx(second_end + 16 * byte_s)
 
 
+def test_a_bus_started_by_a_thread_that_ends_keeps_serving():
+    # Linux sends the parent-death signal when the starting *thread* exits; the bus
+    # must end only when the starting process is gone.
+    started = []
+    starter = threading.Thread(target=lambda: started.append(VirtualBus(sim_settings()).start()))
+    starter.start()
+    starter.join()
+    (bus,) = started
+    try:
+        client = Client(bus.port)
+        try:
+            assert [client.ph.ping(client.port, 1)[1] for _ in range(3)] == [sdk.COMM_SUCCESS] * 3
+        finally:
+            client.close()
+        assert bus.alive
+    finally:
+        bus.stop()
+
+
 def test_stop_is_clean_and_idempotent():
     bus = VirtualBus(sim_settings())
     with pytest.raises(BusError, match="not started"):
@@ -281,22 +367,39 @@ def test_stop_is_clean_and_idempotent():
         bus.goal_log(1)
 
 
-def test_wire_polls_before_a_reply_is_due_and_after_it_is_sent():
-    from boresight.sim import bus as sim_bus
+def test_a_realistic_bus_measures_its_own_wake_up_lateness(bus):
+    with VirtualBus(sim_settings("realistic")) as realistic:
+        deadline = time.monotonic() + 10.0
+        figures = realistic.host_latency()
+        while not (figures["wake_short_s"] > 0 and figures["wake_long_s"] > 0):
+            assert time.monotonic() < deadline, figures
+            time.sleep(0.05)
+            figures = realistic.host_latency()
+        assert SPIN_MIN_S <= figures["reply_spin_s"] <= SPIN_MAX_S
+    # Instant timing replies at once: nothing to measure.
+    assert bus.host_latency() == {"wake_short_s": 0.0, "wake_long_s": 0.0,
+                                  "reply_spin_s": SPIN_DEFAULT_S}
 
+
+def test_wire_sleeps_until_its_measured_poll_before_a_reply_and_never_polls_idle():
     received, master = os.pipe()  # the wire only writes to its fd
     try:
         wire = _Wire(master, sim_settings("realistic"))
         assert wire.timeout_s(0.0) is None  # idle: sleep until a byte comes
+        for _ in range(20):
+            wire.latency.record_wait(1e-3, 1e-3 + 40e-6)
+        spin = wire.latency.spin_s()
+        assert spin == pytest.approx(40e-6 + SPIN_MARGIN_S)
         wire.pending.append((1.0, b"reply"))
-        assert wire.timeout_s(0.5) == pytest.approx(0.5 - sim_bus.REPLY_SPIN_S)
-        assert wire.timeout_s(1.0 - sim_bus.REPLY_SPIN_S / 2) == 0.0
+        assert wire.timeout_s(0.5) == pytest.approx(0.5 - spin)
+        assert wire.timeout_s(1.0 - spin / 2) == 0.0
         wire.flush(0.999)
         assert list(wire.pending) == [(1.0, b"reply")]  # never early
         wire.flush(1.0)
         assert os.read(received, 16) == b"reply" and not wire.pending
-        assert wire.timeout_s(1.0 + sim_bus.REQUEST_SPIN_S / 2) == 0.0
-        assert wire.timeout_s(1.0 + sim_bus.REQUEST_SPIN_S * 2) is None
+        # No poll after a reply: on a small machine that CPU is the one the pty's
+        # kernel worker needs to deliver the reply, and the client to read it.
+        assert wire.timeout_s(1.0 + 1e-6) is None
         instant = _Wire(master, sim_settings("instant"))
         instant.flush(1.0)
         assert instant.timeout_s(1.0) is None

@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
+import textwrap
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import dynamixel_sdk as sdk
 import pytest
+from dynamixel_easy_sdk import Connector
 
-from boresight.servo_models import model_by_name
+from boresight.servo_models import MODELS, model_by_name
+from boresight.sim import detached
 
 XL330 = model_by_name("XL330-M288")
 
@@ -76,3 +81,198 @@ def test_sim_rejects_bad_arguments_in_one_line(args, message):
                             capture_output=True, text=True, timeout=30)
     assert result.returncode == 1
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def children_of(pid: int) -> set[int]:
+    """PIDs of the live (non-zombie) children of process ``pid``."""
+    kids = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit() and process_state(int(entry))[1:] == ("alive", pid):
+            kids.add(int(entry))
+    return kids
+
+
+def process_state(pid: int) -> tuple[int, str, int | None]:
+    """``(pid, "alive" or "gone", parent pid)``; a zombie counts as gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as file:
+            fields = file.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return pid, "gone", None
+    return pid, "gone" if fields[0] in "ZX" else "alive", int(fields[1])
+
+
+def wait_until_gone(pid: int, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while process_state(pid)[1] == "alive":
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+# What starts a bus: the sim verb, and a unit opened on port "sim" (the driver's path).
+STARTERS = {
+    "boresight sim": [sys.executable, "-m", "boresight.cli", "sim", "--timing", "instant"],
+    'port = "sim"': [sys.executable, "-c", textwrap.dedent("""
+        import time
+        from boresight import config, unit
+        settings = config.load()
+        with unit.open_unit(settings, unit.pantilt_from_settings(settings), port="sim"):
+            print("unit open", flush=True)
+            time.sleep(120)
+        """)],
+}
+
+
+@pytest.mark.parametrize("starter", STARTERS)
+def test_the_bus_ends_by_itself_when_its_starter_is_killed(starter):
+    process = subprocess.Popen(STARTERS[starter], stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert process.stdout.readline()  # the bus is up
+        (bus_pid,) = children_of(process.pid)
+        process.kill()  # SIGKILL: no cleanup of any kind in the starter
+        process.wait()
+        assert wait_until_gone(bus_pid), f"bus process {bus_pid} outlived its starter"
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        process.stdout.close()
+
+
+def boresight(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "boresight.cli", *args], capture_output=True,
+                          text=True, timeout=60)
+
+
+@pytest.fixture
+def own_runtime_dir(tmp_path, monkeypatch):
+    """A private runtime folder (no clash with the developer's own detached unit) and
+    attaching on; whatever happens, the detached bus is stopped after."""
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    monkeypatch.setenv(detached.ATTACH_ENV, "1")
+    yield tmp_path
+    boresight("sim", "--stop")
+
+
+def test_a_detached_unit_keeps_its_state_across_commands(own_runtime_dir):
+    started = boresight("sim", "--detach", "--json", "--timing", "instant")
+    assert started.returncode == 0, started.stderr
+    data = json.loads(started.stdout)
+    assert detached.running_port() == data["port"]
+    assert json.loads(detached.runtime_path().read_text())["pid"] == data["pid"]
+    again = boresight("sim", "--detach")
+    assert again.returncode == 1 and "already serves" in again.stderr
+    assert boresight("aim", "2.0", "0.5", "0.3").returncode == 0
+    status = json.loads(boresight("status", "--json").stdout)
+    pan, tilt = (joint["angle_deg"] for joint in status["joints"])
+    assert pan == pytest.approx(14.04, abs=0.1) and tilt == pytest.approx(6.50, abs=0.1)
+    stopped = boresight("sim", "--stop", "--json")
+    assert json.loads(stopped.stdout) == {"stopped": True, "port": data["port"],
+                                          "pid": data["pid"]}
+    assert wait_until_gone(data["pid"])
+    assert detached.running_port() is None and not detached.runtime_path().exists()
+    # Back to a fresh bus per command.
+    status = json.loads(boresight("status", "--json").stdout)
+    assert [joint["angle_deg"] for joint in status["joints"]] == [0.0, 0.0]
+    assert boresight("sim", "--stop").stdout == "no detached virtual bus is running\n"
+
+
+def test_attaching_is_off_in_tests_and_a_stale_record_is_ignored(own_runtime_dir, monkeypatch):
+    detached.record(detached.DetachedBus(pid=2**22 + 1, port="/dev/pts/999", baud=57600))
+    assert detached.running() is None and detached.running_port() is None
+    live = detached.DetachedBus(pid=os.getpid(), port="/dev/null", baud=57600)
+    detached.record(live)
+    assert detached.running_port() == "/dev/null"
+    monkeypatch.setenv(detached.ATTACH_ENV, "0")
+    assert detached.running() == live and detached.running_port() is None
+    detached.forget(os.getpid() + 1)
+    assert detached.runtime_path().exists()
+    detached.forget(os.getpid())
+    assert not detached.runtime_path().exists()
+
+
+def ok(result) -> bool:
+    """An SDK call's (comm result, error) or (value, comm result, error): clean?"""
+    return tuple(result[-2:]) == (sdk.COMM_SUCCESS, 0)
+
+
+@pytest.mark.parametrize("model", MODELS, ids=[m.name for m in MODELS])
+def test_the_official_sdks_own_calls_run_clean_against_boresight_sim(model):
+    servos = [f"{i}:{model.name}:Return_Delay_Time=0" for i in (1, 2)]
+    with running_sim("--json", "--servo", servos[0], "--servo", servos[1]) as process:
+        first = json.loads(process.stdout.readline())
+        assert first["timing"] == "realistic"
+        item = model.item
+        port = sdk.PortHandler(first["port"])
+        assert port.openPort() and port.setBaudRate(first["baud"])
+        try:
+            ph = sdk.PacketHandler(2.0)
+            assert ph.ping(port, 1) == (model.number, sdk.COMM_SUCCESS, 0)
+            assert ph.broadcastPing(port) == ({1: [model.number, 52], 2: [model.number, 52]},
+                                              sdk.COMM_SUCCESS)
+            # Single items of each size, and Reg Write + Action.
+            led, gain = item("LED").address, item("Position P Gain").address
+            goal, present = item("Goal Position").address, item("Present Position").address
+            torque = item("Torque Enable").address
+            assert ok(ph.write1ByteTxRx(port, 1, led, 1))
+            assert ph.read1ByteTxRx(port, 1, led) == (1, sdk.COMM_SUCCESS, 0)
+            assert ok(ph.write2ByteTxRx(port, 1, gain, 500))
+            assert ph.read2ByteTxRx(port, 1, gain) == (500, sdk.COMM_SUCCESS, 0)
+            for servo_id in (1, 2):
+                assert ok(ph.write1ByteTxRx(port, servo_id, torque, 1))
+            assert ok(ph.write4ByteTxRx(port, 1, goal, 2100))
+            assert ph.read4ByteTxRx(port, 1, goal) == (2100, sdk.COMM_SUCCESS, 0)
+            assert ok(ph.regWriteTxRx(port, 2, goal, 4, list((2000).to_bytes(4, "little"))))
+            # Broadcast, as Reg Write is meant to be used: the SDK does not wait for the
+            # status of a unicast Action, so it would read it as the next call's reply.
+            assert ph.action(port, sdk.BROADCAST_ID) == sdk.COMM_SUCCESS
+            assert ph.read4ByteTxRx(port, 2, goal) == (2000, sdk.COMM_SUCCESS, 0)
+            # The group calls: sync and bulk, write and read, plain and fast.
+            sync_write = sdk.GroupSyncWrite(port, ph, goal, 4)
+            for servo_id, ticks in ((1, 2048), (2, 2049)):
+                assert sync_write.addParam(servo_id, list(ticks.to_bytes(4, "little")))
+            assert sync_write.txPacket() == sdk.COMM_SUCCESS
+            sync_read = sdk.GroupSyncRead(port, ph, goal, 4)
+            assert sync_read.addParam(1) and sync_read.addParam(2)
+            for read in (sync_read.txRxPacket, sync_read.fastSyncRead):
+                assert read() == sdk.COMM_SUCCESS
+                assert [sync_read.getData(i, goal, 4) for i in (1, 2)] == [2048, 2049]
+            bulk_write = sdk.GroupBulkWrite(port, ph)
+            assert bulk_write.addParam(1, led, 1, [0])
+            assert bulk_write.addParam(2, goal, 4, list((2050).to_bytes(4, "little")))
+            assert bulk_write.txPacket() == sdk.COMM_SUCCESS
+            bulk_read = sdk.GroupBulkRead(port, ph)
+            assert bulk_read.addParam(1, led, 1) and bulk_read.addParam(2, goal, 4)
+            for read in (bulk_read.txRxPacket, bulk_read.fastBulkRead):
+                assert read() == sdk.COMM_SUCCESS
+                assert (bulk_read.getData(1, led, 1), bulk_read.getData(2, goal, 4)) == (0, 2050)
+            assert ph.read4ByteTxRx(port, 1, present)[1:] == (sdk.COMM_SUCCESS, 0)
+            # Torque off, then the instructions that change the servo itself.
+            for servo_id in (1, 2):
+                assert ok(ph.write1ByteTxRx(port, servo_id, torque, 0))
+            assert ok(ph.clearMultiTurn(port, 1))
+            assert ok(ph.write1ByteTxRx(port, 2, item("ID").address, 7))
+            assert ph.ping(port, 7) == (model.number, sdk.COMM_SUCCESS, 0)
+            assert ok(ph.reboot(port, 7))
+            assert ph.read1ByteTxRx(port, 1, led)[0] == 0 and ok(ph.ping(port, 7))
+            assert ok(ph.write1ByteTxRx(port, 7, item("Return Delay Time").address, 10))
+            assert ok(ph.factoryReset(port, 7, 0x02))  # all but ID and baud
+            assert ph.read1ByteTxRx(port, 7, item("Return Delay Time").address)[0] == 250
+            assert ok(ph.factoryReset(port, 1, 0x01))  # all but ID: back to 57600 bit/s
+            assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT
+            assert port.setBaudRate(57600) and ok(ph.ping(port, 1))
+        finally:
+            port.closePort()
+        # The Easy SDK (inside dynamixel-sdk) renumbers a servo as ROBOTIS ships it.
+        connector = Connector(first["port"], first["baud"])
+        try:
+            motor = connector.createMotor(7)
+            motor.changeID(9)
+            assert connector.ping(9) == model.number
+        finally:
+            connector.closePort()
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(10) == 0

@@ -84,10 +84,15 @@ def inprocess_bus_transport(sim) -> Transport:
 
 def _spawned_virtual_bus(settings: config.Settings, port: str, stack: contextlib.ExitStack
                          ) -> Transport:
-    """A :class:`~boresight.sim.VirtualBus` from ``settings.sim`` in its own process, on a
-    pty (:func:`pty_bus_transport`); stopped when the transport closes."""
-    from boresight.sim import VirtualBus
+    """The pty of the unit ``boresight sim --detach`` keeps running, if one runs (see
+    :mod:`boresight.sim.detached`); else a fresh :class:`~boresight.sim.VirtualBus` from
+    ``settings.sim`` in its own process (:func:`pty_bus_transport`), stopped when the
+    transport closes."""
+    from boresight.sim import VirtualBus, detached
 
+    attached = detached.running_port()
+    if attached is not None:
+        return Transport(attached, SIM_REPLY_MARGIN_MS + 2.0 * settings.sim.usb_latency_ms)
     return pty_bus_transport(stack.enter_context(VirtualBus(settings.sim, settings.bus.baud)),
                              settings)
 

@@ -8,31 +8,36 @@ back, on time:
 
 - ``instant``: replies as soon as the packet is in (plus injected delays);
 - ``realistic``: a reply is written no earlier than the request's end on a
-  real wire at the servo's baud (10 bits per byte, counted from when the bus
-  read the request's first byte), plus Return Delay Time, plus the reply's own
+  real wire at the servo's baud (10 bits per byte, counted from when the
+  request's first byte came in), plus Return Delay Time, plus the reply's own
   wire time; packets follow each other on the half-duplex bus (a request sent
   right after another starts when that one ends); an optional USB latency is
-  added before bytes reach the client. The bus polls for the last
-  :data:`REPLY_SPIN_S` before a reply is due, so replies leave on time rather
-  than a sleep's wake-up later, and for :data:`REQUEST_SPIN_S` after one, so
-  the next request is read as soon as it is in. Each pty hop (request in, reply out) still adds
-  the kernel's flip-buffer latency, tens of microseconds, that no real wire has.
+  added before bytes reach the client. The bus waits in the kernel and
+  measures how late it wakes (:mod:`~boresight.sim.host_latency`): a request
+  that woke it is dated that much earlier, and it polls only for the last
+  stretch before a reply is due, as long as its measured lateness needs. Each
+  pty hop (request in, reply out) still adds the kernel's flip-buffer
+  latency, tens of microseconds, that no real wire has.
 
 The bus process reads the client's line speed from the pty (the slave's
 termios settings are visible from the master): servos at another baud do not
 answer. Control (spy log, register backdoor, faults) goes over a pipe, so the
-client's busy-wait polling in the test process cannot starve the bus.
+client's busy-wait polling in the test process cannot starve the bus. The bus
+process ends by itself when the process that started it is gone, however it
+died (parent-death signal, the pipe closing, or being reparented).
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
-import math
+import ctypes
+import fcntl
 import multiprocessing
 import os
 import select
 import signal
+import struct
 import sys
 import termios
 import threading
@@ -46,6 +51,7 @@ from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
 from boresight.sim import protocol
 from boresight.sim.engine import Engine
+from boresight.sim.host_latency import HostLatency
 from boresight.sim.protocol import PacketParser
 
 #: Gap rule inside a packet in instant timing: generous, the machine may be loaded, s.
@@ -54,15 +60,13 @@ INSTANT_BYTE_GAP_S = 0.1
 BUS_NICENESS = -10
 #: How long a control request waits for client bytes still in flight in the pty, s.
 CONTROL_SETTLE_S = 1e-3
-#: The last stretch before a reply is due is polled, not slept: a timed sleep wakes
-#: up to ~0.1 ms late (timer slack, scheduler), which would add to every reply, s.
-REPLY_SPIN_S = 200e-6
-#: After a reply (realistic timing) the bus polls this long for the client's next
-#: request, which then is read without a process wake-up's delay (tens of
-#: microseconds, more under load) that the wire model would count as wire time, s.
-REQUEST_SPIN_S = 400e-6
-#: How long the bus sleeps when nothing is due (it wakes on any byte or request), s.
+#: How long the bus sleeps when nothing is due in instant timing (it wakes on any
+#: byte or request; realistic timing waits as :mod:`~boresight.sim.host_latency` says), s.
 IDLE_WAIT_S = 0.5
+#: prctl options (Linux): the signal this process gets when its parent exits; how
+#: much the kernel may pad a timed wait (timer slack), ns.
+PR_SET_PDEATHSIG = 1
+PR_SET_TIMERSLACK = 29
 #: How long start() waits for the bus process to come up, s.
 START_TIMEOUT_S = 10.0
 #: How long stop() waits for it to exit before killing it, s.
@@ -70,6 +74,11 @@ STOP_TIMEOUT_S = 5.0
 
 _TERMIOS_BAUD = {getattr(termios, name): int(name[1:]) for name in dir(termios)
                  if name.startswith("B") and name[1:].isdigit()}
+#: Linux: the speed field of a line whose rate was set as a number (termios2), and
+#: the ioctl that reads ``struct termios2`` (asm-generic numbering: x86, arm, riscv).
+BOTHER = 0o010000
+TCGETS2 = 0x802C542A
+_TERMIOS2 = struct.Struct("=4IB19sII")  # flags, c_line, c_cc, c_ispeed, c_ospeed
 
 
 class VirtualBus:
@@ -116,8 +125,12 @@ class VirtualBus:
         method = "fork" if sys.platform.startswith("linux") else "spawn"
         context = multiprocessing.get_context(method)
         self._conn, child_conn = context.Pipe()
-        self._process = context.Process(target=_serve, args=(self.settings, self.baud, child_conn),
-                                        name="boresight-virtual-bus", daemon=True)
+        # A forked child inherits this end too; it closes it, so that the pipe reports
+        # EOF once this process is gone (a spawned child never had it).
+        inherited = self._conn if method == "fork" else None
+        self._process = context.Process(
+            target=_serve, args=(self.settings, self.baud, child_conn, os.getpid(), inherited),
+            name="boresight-virtual-bus", daemon=True)
         self._process.start()
         child_conn.close()
         try:
@@ -195,6 +208,18 @@ class VirtualBus:
         """Inject ``faults`` from now on, on the whole bus or on one servo."""
         self._call("faults", faults, servo_id)
 
+    def host_latency(self) -> dict[str, float]:
+        """What the bus measured of its own wake-up lateness, s: ``wake_short_s``,
+        ``wake_long_s`` (taken out of a request's arrival after a short or a long
+        sleep) and ``reply_spin_s`` (how long it polls before a reply is due); see
+        :mod:`boresight.sim.host_latency`."""
+        return self._call("host_latency")
+
+    def internal_errors(self) -> list[str]:
+        """Exceptions the bus caught while answering packets, one line each (a healthy
+        bus has none: whatever arrives, it answers as a servo would or stays silent)."""
+        return self._call("internal_errors")
+
     def latch_hardware_error(self, servo_id: int, bits: int) -> None:
         """Latch Hardware Error Status ``bits``: alert bit, torque off (bits in
         Shutdown), until Reboot."""
@@ -215,8 +240,12 @@ def _close_inherited_ttys() -> None:
                 os.close(int(name))
 
 
-def _control(engine: Engine, request: tuple) -> Any:
+def _control(engine: Engine, wire: _Wire, internal_errors: list[str], request: tuple) -> Any:
     kind, *args = request
+    if kind == "internal_errors":
+        return list(internal_errors)
+    if kind == "host_latency":
+        return wire.latency.figures()
     if kind == "goal_log":
         return list(engine.servo(args[0]).goal_log)
     if kind == "instruction_log":
@@ -239,13 +268,14 @@ def _control(engine: Engine, request: tuple) -> Any:
 class _Wire:
     """Schedules replies on the (virtual) wire and writes them to the pty master."""
 
-    def __init__(self, master: int, settings: SimSettings):
+    def __init__(self, master: int, settings: SimSettings,
+                 latency: HostLatency | None = None):
         self.master = master
+        self.latency = latency or HostLatency()
         self.realistic = settings.timing == "realistic"
         self.usb_latency_s = settings.usb_latency_ms / 1000.0
         self.pending: collections.deque[tuple[float, bytes]] = collections.deque()
         self.free_s = 0.0  # when the bus is next idle (realistic timing)
-        self.sent_s = -math.inf  # when the last reply was written
 
     def schedule(self, packet: protocol.Packet, replies, baud: int, now_s: float) -> None:
         if not self.realistic:
@@ -261,13 +291,11 @@ class _Wire:
             self.pending.append((self.free_s + self.usb_latency_s, reply.data))
 
     def timeout_s(self, now_s: float) -> float | None:
-        """How long the bus may sleep, s: until :data:`REPLY_SPIN_S` before the next
-        reply is due; 0 (poll) for :data:`REQUEST_SPIN_S` after a reply in realistic
-        timing; None (until a byte or request comes) otherwise."""
+        """How long the bus may sleep, s: until the measured spin
+        (:meth:`HostLatency.spin_s`) before the next reply is due, then 0 (poll);
+        None (until a byte or request comes) when no reply is pending."""
         if self.pending:
-            return max(0.0, min(t for t, _ in self.pending) - now_s - REPLY_SPIN_S)
-        if self.realistic and now_s - self.sent_s < REQUEST_SPIN_S:
-            return 0.0
+            return max(0.0, min(t for t, _ in self.pending) - now_s - self.latency.spin_s())
         return None
 
     def flush(self, now_s: float) -> None:
@@ -277,22 +305,60 @@ class _Wire:
                 # Nobody reads the port: the bytes are lost, as on a bus.
                 with contextlib.suppress(OSError):
                     os.write(self.master, data)
-                self.sent_s = now_s
             else:
                 still.append((due_s, data))
         self.pending = still
 
 
 def _client_baud(master: int) -> int | None:
-    """The line speed the client set on the pty, bit/s (None if not a standard rate)."""
+    """The line speed the client set on the pty, bit/s (None if unknown).
+
+    A client that sets its rate through ``termios2`` (Rust's ``serialport``,
+    pyserial's custom rates, many C programs) leaves the placeholder ``BOTHER``
+    in the classic speed field; the real rate is then read with ``TCGETS2``.
+    """
     try:
-        return _TERMIOS_BAUD.get(termios.tcgetattr(master)[5])
-    except termios.error:
+        speed = termios.tcgetattr(master)[5]
+        if speed != BOTHER:
+            return _TERMIOS_BAUD.get(speed)
+        raw = fcntl.ioctl(master, TCGETS2, bytes(_TERMIOS2.size))
+    except (termios.error, OSError):
         return None
+    return _TERMIOS2.unpack(raw)[-1] or None
 
 
-def _serve(settings: SimSettings, baud: int, conn) -> None:
-    """Body of the bus process."""
+def _end_with_parent(parent_pid: int) -> None:
+    """End this process (SystemExit) as soon as the process that started it is gone.
+
+    Linux sends the parent-death signal (``PR_SET_PDEATHSIG``, here SIGHUP) when
+    the *thread* that forked the bus exits, so the handler ends the bus only if
+    it has really been orphaned (reparented). The main loop makes the same check
+    on every wake-up, at least every :data:`IDLE_WAIT_S`, which covers a starter
+    thread that exits before its process and systems without the signal.
+    """
+    def on_parent_death(signum, frame) -> None:
+        if os.getppid() != parent_pid:
+            raise SystemExit(0)
+
+    signal.signal(signal.SIGHUP, on_parent_death)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGHUP, 0, 0, 0)
+    on_parent_death(signal.SIGHUP, None)  # gone already, before the signal was armed?
+
+
+def _set_timer_slack() -> None:
+    """Let timed waits end when asked (Linux pads them by 50 us by default)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
+
+
+def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=None) -> None:
+    """Body of the bus process (``inherited``: the parent's end of ``conn``'s pipe)."""
+    if inherited is not None:
+        inherited.close()
+    _end_with_parent(parent_pid)
     # Ctrl-C and SIGTERM reach the whole process group; the parent answers them by
     # unwinding (torque policy over this bus), then stops the bus itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -310,12 +376,17 @@ def _serve(settings: SimSettings, baud: int, conn) -> None:
     except Exception as error:  # report any start-up failure to the parent
         conn.send(("error", f"{type(error).__name__}: {error}"))
         return
+    if settings.timing == "realistic":
+        _set_timer_slack()
+    latency = HostLatency()
     os.set_blocking(master, False)
-    wire = _Wire(master, settings)
+    wire = _Wire(master, settings, latency)
     parser = PacketParser(protocol.BYTE_GAP_S if wire.realistic else INSTANT_BYTE_GAP_S)
+    internal_errors: list[str] = []
 
-    def receive(wait_s: float) -> None:
-        """Handle every byte the client has sent, waiting up to ``wait_s`` for the first."""
+    def receive(wait_s: float, woke_late_s: float = 0.0) -> None:
+        """Handle every byte the client has sent, waiting up to ``wait_s`` for the first;
+        ``woke_late_s``: how long before it was read the first byte was in (s)."""
         while select.select([master], [], [], wait_s)[0]:
             try:
                 data = os.read(master, 4096)
@@ -323,25 +394,36 @@ def _serve(settings: SimSettings, baud: int, conn) -> None:
                 return
             if not data:
                 return
-            now_s = time.monotonic()
+            now_s = time.monotonic() - woke_late_s
+            woke_late_s = 0.0
             client_baud = _client_baud(master)
             for packet in parser.feed(data, now_s):
                 try:
                     replies = engine.handle(packet, client_baud)
-                except Exception:  # a bus must outlive any packet: report it, go on
+                except Exception as error:  # a bus must outlive any packet: report it, go on
                     traceback.print_exc()
+                    internal_errors.append(f"{type(error).__name__}: {error} "
+                                           f"(instruction 0x{packet.instruction:02X})")
                     replies = []
                 wire.schedule(packet, replies, client_baud or baud, now_s)
             wait_s = 0.0
 
     conn.send(("port", port))
     try:
-        while True:
-            timeout_s = wire.timeout_s(time.monotonic())
-            readable, _, _ = select.select([master, conn], [], [],
-                                           IDLE_WAIT_S if timeout_s is None else timeout_s)
+        while os.getppid() == parent_pid:
+            start_s = time.monotonic()
+            timeout_s = wire.timeout_s(start_s)
+            if timeout_s is not None:
+                wait_s = timeout_s
+            else:
+                wait_s = latency.idle_wait_s() if wire.realistic else IDLE_WAIT_S
+            readable, _, _ = select.select([master, conn], [], [], wait_s)
+            blocked_s = time.monotonic() - start_s
+            if not readable and wait_s > 0.0:
+                latency.record_wait(wait_s, blocked_s)
             if master in readable:
-                receive(0.0)
+                # The wake-up from a sleep is not wire time.
+                receive(0.0, latency.wake_s(blocked_s) if wire.realistic else 0.0)
             if conn in readable:
                 try:
                     request = conn.recv()
@@ -353,7 +435,7 @@ def _serve(settings: SimSettings, baud: int, conn) -> None:
                 # first, so a backdoor read sees what the wire delivered before it.
                 receive(CONTROL_SETTLE_S)
                 try:
-                    conn.send(("ok", _control(engine, request)))
+                    conn.send(("ok", _control(engine, wire, internal_errors, request)))
                 except KeyError as error:
                     conn.send(("key_error", str(error.args[0]) if error.args else ""))
                 except Exception as error:
