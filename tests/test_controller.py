@@ -135,12 +135,7 @@ def test_an_unreachable_goal_fails_before_anything_is_sent(sim_backend):
 
 @pytest.mark.parametrize("policy", ["hold", "release"])
 def test_ctrl_c_mid_move_stops_within_a_tick_in_the_policy_state_with_the_log_flushed(
-        tmp_path, policy, sim_backend, instant_settings, tick_recorder, request):
-    if sim_backend.virtual and policy == "hold":
-        request.applymarker(pytest.mark.xfail(strict=True, reason=(
-            "sim bug: a Goal Position equal to where a moving servo is leaves the Present "
-            "Velocity and Moving of its last move (sim/servo.py _start_move plans no move "
-            "and update() returns early); on the pty time passes before the hold goal")))
+        tmp_path, policy, sim_backend, instant_settings, tick_recorder):
     settings = instant_settings(bus={"on_exit": policy})
     pantilt = pantilt_from_settings(settings)
     path = tmp_path / "ticks.csv"
@@ -173,7 +168,7 @@ def test_ctrl_c_mid_move_stops_within_a_tick_in_the_policy_state_with_the_log_fl
     max_step = settings.pan.max_speed_rad_s / settings.controller.rate_hz / _rad_per_tick(
         settings)
     assert abs(present[0] - ticks.sent[-1, 0]) <= max_step + 1
-    assert moving == [(0, 0), (0, 0)]  # stopped (last: see the xfail above)
+    assert moving == [(0, 0), (0, 0)]  # stopped
 
 
 @pytest.mark.parametrize("policy", ["hold", "release"])

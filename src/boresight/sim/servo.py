@@ -290,6 +290,8 @@ class Servo:
             profile_velocity=self.get("Profile Velocity"),
             profile_acceleration=self.get("Profile Acceleration"),
             drive_mode=self.get("Drive Mode"), velocity_limit=self.get("Velocity Limit"))
+        if self._move is None:  # a goal where the servo is: it stands there, at rest
+            self._publish(0.0, motion.IN_POSITION)
         self.update(now)
 
     def update(self, now_s: float | None = None) -> None:
@@ -309,6 +311,11 @@ class Servo:
         else:
             self._exact_ticks, velocity = move.at(now_s)
             status |= motion.PROFILE_ONGOING
+        self._publish(velocity, status)
+
+    def _publish(self, velocity: float, status: int) -> None:
+        """Write the present state: position from the exact ticks, ``velocity`` (ticks/s),
+        Moving, and Moving Status ``status``."""
         self.set("Present Position", math.floor(self._exact_ticks + 0.5))
         velocity_units = round(velocity / motion.ticks_s_per_velocity_unit(self.model))
         self.set("Present Velocity", velocity_units)
