@@ -15,10 +15,10 @@ from boresight import config
 from boresight.codes import Instruction, StatusError
 from boresight.servo_models import MODELS, model_by_name
 from boresight.sim import VirtualBus, protocol
-from boresight.sim.bus import INSTANT_BYTE_GAP_S
 from boresight.sim.engine import Engine
 from boresight.sim.protocol import Packet, PacketParser
 from boresight.sim.servo import Servo
+from boresight.sim.wire import INSTANT_BYTE_GAP_S
 
 XL430 = model_by_name("XL430-W250")
 SERVOS = tuple(config.SimServoSettings(i, XL430) for i in (1, 2))

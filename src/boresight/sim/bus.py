@@ -29,7 +29,6 @@ died (parent-death signal, the pipe closing, or being reparented).
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import ctypes
 import fcntl
@@ -49,13 +48,10 @@ from typing import Any
 from boresight.codes import baud_register_for
 from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
-from boresight.sim import protocol
 from boresight.sim.engine import Engine
 from boresight.sim.host_latency import HostLatency
-from boresight.sim.protocol import PacketParser
+from boresight.sim.wire import WireSchedule
 
-#: Gap rule inside a packet in instant timing: generous, the machine may be loaded, s.
-INSTANT_BYTE_GAP_S = 0.1
 #: Niceness of the bus process (negative: favoured; ignored where not permitted).
 BUS_NICENESS = -10
 #: How long a control request waits for client bytes still in flight in the pty, s.
@@ -265,49 +261,27 @@ def _control(engine: Engine, wire: _Wire, internal_errors: list[str], request: t
     raise BusError(f"virtual bus: unknown control request {kind!r}")
 
 
-class _Wire:
-    """Schedules replies on the (virtual) wire and writes them to the pty master."""
+class _Wire(WireSchedule):
+    """The wire schedule of the pty bus: the due replies are written to the pty master."""
 
     def __init__(self, master: int, settings: SimSettings,
                  latency: HostLatency | None = None):
+        super().__init__(settings)
         self.master = master
         self.latency = latency or HostLatency()
-        self.realistic = settings.timing == "realistic"
-        self.usb_latency_s = settings.usb_latency_ms / 1000.0
-        self.pending: collections.deque[tuple[float, bytes]] = collections.deque()
-        self.free_s = 0.0  # when the bus is next idle (realistic timing)
-
-    def schedule(self, packet: protocol.Packet, replies, baud: int, now_s: float) -> None:
-        if not self.realistic:
-            for reply in replies:
-                self.pending.append((now_s + reply.fault_delay_s + self.usb_latency_s,
-                                     reply.data))
-            return
-        self.free_s = max(self.free_s, packet.first_byte_s) + protocol.wire_time_s(
-            packet.wire_bytes, baud)
-        for reply in replies:
-            start_s = self.free_s + reply.return_delay_s + reply.fault_delay_s
-            self.free_s = start_s + protocol.wire_time_s(len(reply.data), baud)
-            self.pending.append((self.free_s + self.usb_latency_s, reply.data))
 
     def timeout_s(self, now_s: float) -> float | None:
         """How long the bus may sleep, s: until the measured spin
         (:meth:`HostLatency.spin_s`) before the next reply is due, then 0 (poll);
         None (until a byte or request comes) when no reply is pending."""
-        if self.pending:
-            return max(0.0, min(t for t, _ in self.pending) - now_s - self.latency.spin_s())
-        return None
+        due_s = self.next_due_s()
+        return None if due_s is None else max(0.0, due_s - now_s - self.latency.spin_s())
 
     def flush(self, now_s: float) -> None:
-        still = collections.deque()
-        for due_s, data in self.pending:
-            if due_s <= now_s:
-                # Nobody reads the port: the bytes are lost, as on a bus.
-                with contextlib.suppress(OSError):
-                    os.write(self.master, data)
-            else:
-                still.append((due_s, data))
-        self.pending = still
+        for data in self.take_due(now_s):
+            # Nobody reads the port: the bytes are lost, as on a bus.
+            with contextlib.suppress(OSError):
+                os.write(self.master, data)
 
 
 def _client_baud(master: int) -> int | None:
@@ -381,7 +355,7 @@ def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=No
     latency = HostLatency()
     os.set_blocking(master, False)
     wire = _Wire(master, settings, latency)
-    parser = PacketParser(protocol.BYTE_GAP_S if wire.realistic else INSTANT_BYTE_GAP_S)
+    parser = wire.parser()
     internal_errors: list[str] = []
 
     def receive(wait_s: float, woke_late_s: float = 0.0) -> None:
