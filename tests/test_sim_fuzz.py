@@ -222,6 +222,9 @@ def test_random_and_structured_bytes_on_the_pty_leave_no_error_inside_the_bus():
                 if answered:
                     break
             assert answered
+            raw.timeout = 0.2
+            while raw.read(4096):  # until the line is quiet: no late reply for the next client
+                pass
         finally:
             raw.close()
         port = sdk.PortHandler(bus.port)
