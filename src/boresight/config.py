@@ -23,6 +23,7 @@ from typing import Any
 
 from boresight.codes import baud_register_for
 from boresight.errors import ConfigError
+from boresight.pointing_model import PointingTerms
 from boresight.servo_models import ServoModel, model_by_name
 from boresight.trajectory import PROFILES
 
@@ -232,6 +233,27 @@ class FaultSettings:
 
 
 @dataclass(frozen=True)
+class TruthSettings:
+    """``[sim.truth]``: how the virtual unit really points (its servos stay the configured ones).
+
+    Attributes
+    ----------
+    terms : PointingTerms
+        The true mount rotation, index errors, axis errors and offsets (keys not
+        given: the config's ``[mount]``, and zero).
+    position_m : tuple of 3 float
+        The mount's position in the world (``[mount] position_m``), m.
+    pan, tilt : JointSettings
+        Which servo turns each joint, and how its ticks read as angles.
+    """
+
+    terms: PointingTerms
+    position_m: tuple[float, float, float]
+    pan: JointSettings
+    tilt: JointSettings
+
+
+@dataclass(frozen=True)
 class SimSettings:
     """The virtual bus.
 
@@ -247,12 +269,15 @@ class SimSettings:
         latency timer adds, ms.
     faults : FaultSettings
         Injected faults.
+    truth : TruthSettings or None
+        Where the unit really points (``[sim.truth]``), which its virtual camera tells.
     """
 
     servos: tuple[SimServoSettings, ...] = ()
     timing: str = "realistic"
     usb_latency_ms: float = 0.0
     faults: FaultSettings = field(default_factory=FaultSettings)
+    truth: TruthSettings | None = None
 
 
 @dataclass(frozen=True)
@@ -302,6 +327,9 @@ class Settings:
         The file the settings came from (for messages).
     mount, bus, motion, controller, sim, site, rotator : the sections
     pan, tilt : JointSettings
+    calibration : PointingTerms or None
+        ``[calibration]``: the pointing model learned from sightings (keys not
+        given: ``[mount]``'s, and zero); None without the section.
     """
 
     path: str
@@ -314,6 +342,7 @@ class Settings:
     sim: SimSettings
     site: SiteSettings = field(default_factory=SiteSettings)
     rotator: RotatorSettings = field(default_factory=RotatorSettings)
+    calibration: PointingTerms | None = None
 
     @property
     def joints(self) -> tuple[JointSettings, JointSettings]:
@@ -365,11 +394,13 @@ def from_dict(data: dict[str, Any], path: str = "<settings>") -> Settings:
         raise ConfigError(f"pan and tilt share servo id {pan.servo_id}", path, "joints.tilt.id")
     motion = _motion(root.table("motion"))
     controller = _controller(root.table("controller"))
-    sim = _sim(root.table("sim"), pan, tilt, bus)
+    sim = _sim(root.table("sim"), pan, tilt, bus, mount)
     site = _site(root.table("site"))
     rotator = _rotator(root.table("rotator"))
+    calibration = _pointing(root.table("calibration"), mount) if root.has("calibration") else None
     root.done()
-    return Settings(path, mount, pan, tilt, bus, motion, controller, sim, site, rotator)
+    return Settings(path, mount, pan, tilt, bus, motion, controller, sim, site, rotator,
+                    calibration)
 
 
 def parse_servo_spec(spec: str) -> SimServoSettings:
@@ -636,7 +667,8 @@ def default_sim_servos(pan: JointSettings, tilt: JointSettings,
                  for j in (pan, tilt))
 
 
-def _sim(t: Table, pan: JointSettings, tilt: JointSettings, bus: BusSettings) -> SimSettings:
+def _sim(t: Table, pan: JointSettings, tilt: JointSettings, bus: BusSettings,
+         mount: MountSettings) -> SimSettings:
     d = SimSettings()
     servo_entries = t.raw("servos")
     if servo_entries is None:
@@ -654,9 +686,31 @@ def _sim(t: Table, pan: JointSettings, tilt: JointSettings, bus: BusSettings) ->
         timing=t.choice("timing", d.timing, TIMINGS),
         usb_latency_ms=t.number("usb_latency_ms", d.usb_latency_ms, lo=0.0, hi=1000.0),
         faults=_faults(t.table("faults")),
+        truth=TruthSettings(_pointing(t.table("truth"), mount), mount.position_m, pan, tilt)
+        if t.has("truth") else None,
     )
     t.done()
     return settings
+
+
+def _pointing(t: Table, mount: MountSettings) -> PointingTerms:
+    """``[calibration]`` or ``[sim.truth]``: the pointing terms, each defaulting to the
+    config's (``[mount]``; zero for the index and axis errors)."""
+    def angle_rad(key: str, hi_deg: float) -> float:
+        return math.radians(t.number(key, 0.0, lo=-hi_deg, hi=hi_deg))
+
+    terms = PointingTerms(
+        mount_rpy_rad=tuple(math.radians(v) for v in t.vector3(
+            "mount_rpy_deg", tuple(math.degrees(v) for v in mount.rpy_rad))),
+        pan_zero_rad=angle_rad("pan_zero_deg", 45.0),
+        tilt_zero_rad=angle_rad("tilt_zero_deg", 45.0),
+        axis_skew_rad=angle_rad("axis_skew_deg", 10.0),
+        collimation_rad=angle_rad("collimation_deg", 10.0),
+        tilt_axis_in_pan_m=t.vector3("tilt_axis_in_pan_m", mount.tilt_axis_in_pan_m),
+        boresight_in_tilt_m=t.vector3("boresight_in_tilt_m", mount.boresight_in_tilt_m),
+    )
+    t.done()
+    return terms
 
 
 def _site(t) -> SiteSettings:

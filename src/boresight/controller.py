@@ -20,7 +20,10 @@ The primitives, shared by ``aim``, ``home``, ``track`` and scripted runs:
   :class:`~boresight.tracking.Tracker`.
 
 Every tick produces a :class:`~boresight.telemetry.TickRecord`, written to the
-``log`` and passed to the ``on_tick`` hook (progress displays; tests). Loop
+``log`` and passed to the ``on_tick`` hook (progress displays; tests). On a
+virtual unit with a truth (``true_error``), results and logged read-backs also
+carry the true pointing error: against the target being aimed at (or settled
+on), else against the commanded boresight. Loop
 statistics (:class:`~boresight.ticker.LoopStats`) accumulate in
 :attr:`Controller.stats`, and each result carries those of its own call. A
 Ctrl-C or error simply propagates: the driver's ``__exit__`` applies the torque
@@ -48,6 +51,9 @@ from boresight.planning import (
 from boresight.telemetry import TickLog, TickRecord
 from boresight.ticker import DEFAULT_SPIN_S, LoopStats, Ticker, TickerMark
 from boresight.tracking import ClippedMove, Tracker
+
+#: How far out along a boresight a direction's stand-in point lies, m (parallax < 1e-10 rad).
+FAR_M = 1e9
 
 
 @dataclass(frozen=True)
@@ -105,6 +111,9 @@ class SettleResult:
         Targets taken (1 for a point aim, 0 for a joint move).
     stats : LoopStats
         Loop statistics of this call.
+    true_pointing_error_rad : float or None
+        On a virtual unit with a truth: the angle between where the read-back pose
+        truly points and the target (or the goal's boresight), rad; else None.
     """
 
     goal_rad: np.ndarray
@@ -118,9 +127,11 @@ class SettleResult:
     target: np.ndarray | None
     targets: int
     stats: LoopStats
+    true_pointing_error_rad: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready: angles in degrees, the loop statistics flattened in."""
+        """JSON-ready: angles in degrees, the loop statistics flattened in
+        (``true_pointing_error_deg`` only where a truth measured it)."""
         data: dict[str, Any] = {
             "goal_pan_deg": math.degrees(self.goal_rad[0]),
             "goal_tilt_deg": math.degrees(self.goal_rad[1]),
@@ -135,6 +146,8 @@ class SettleResult:
             "target_m": None if self.target is None else [float(v) for v in self.target],
             "targets": self.targets,
         }
+        if self.true_pointing_error_rad is not None:
+            data["true_pointing_error_deg"] = math.degrees(self.true_pointing_error_rad)
         data.update(self.stats.as_dict())
         return data
 
@@ -169,18 +182,24 @@ class Controller:
         Gets one row per tick. The caller opens and closes it.
     on_tick : callable (TickRecord) -> None, or None
         Called after every tick (after the log row is written).
+    true_error : callable (target (3,), present_ticks (2,)) -> float, or None
+        On a virtual unit with a truth: the true angle, rad, between where the unit
+        standing at the read-back ticks points and a world point, m.
     """
 
     def __init__(self, options: ControllerOptions, driver, pantilt,
                  clock: Callable[[], float] = time.monotonic, *,
                  sleep: Callable[[float], None] = time.sleep, spin_s: float = DEFAULT_SPIN_S,
                  log: TickLog | None = None,
-                 on_tick: Callable[[TickRecord], None] | None = None):
+                 on_tick: Callable[[TickRecord], None] | None = None,
+                 true_error: Callable[[np.ndarray, np.ndarray], float] | None = None):
         self.options = options
         self.driver = driver
         self.pantilt = pantilt
         self.log = log
         self.on_tick = on_tick
+        self.true_error = true_error
+        self._target = None  # what the unit aims at now (a world point), for true errors
         self.ticker = Ticker(options.rate_hz, clock=clock, sleep=sleep, spin_s=spin_s)
         self._clock = clock
         self._lower_rad = np.array([pantilt.pan_limits[0], pantilt.tilt_limits[0]], dtype=float)
@@ -258,6 +277,11 @@ class Controller:
         UnreachableTarget
             A sample is outside the joint limits (nothing is sent).
         """
+        self._target = None
+        self._stream(move)
+
+    def _stream(self, move: MoveLike) -> None:
+        """:meth:`follow`, keeping the target the true errors are measured against."""
         samples_rad = checked_tick_samples(move, self.ticker.rate_hz, self.pantilt)
         last = len(samples_rad) - 1
 
@@ -317,7 +341,8 @@ class Controller:
         started_at = self._clock()
         move = self.plan_move(goal_rad, profile=profile, speed_rad_s=speed_rad_s,
                               duration_s=duration_s)
-        self.follow(move)
+        self._target = None if target is None else np.asarray(target, dtype=float)
+        self._stream(move)
         return self._settle(target, move.duration_s, started_at, None, mark)
 
     def aim_at(self, target, *, profile: str | None = None, speed_rad_s: float | None = None,
@@ -371,6 +396,7 @@ class Controller:
         with Tracker(targets, plan_to, self.ticker.rate_hz, self.commanded_rad) as tracker:
 
             def step() -> bool:
+                self._target = tracker.target
                 self._tick(tracker.command(self.ticker.index))
                 return not tracker.finished
 
@@ -385,6 +411,8 @@ class Controller:
         """:meth:`settle`, with the calling primitive's planned duration, clock time of its
         first tick, targets taken and stats mark for the result."""
         self._ensure_goal()
+        if target is not None:
+            self._target = np.asarray(target, dtype=float)
         timeout_s = self.options.settle_timeout_s
         tolerance_ticks = self.options.settle_tolerance_ticks
         settled = False
@@ -405,6 +433,10 @@ class Controller:
         else:
             target = np.asarray(target, dtype=float)
             error_rad = float(self.pantilt.pointing_error(present.position_rad, target))
+        true_error_rad = None
+        if self.true_error is not None:
+            true_error_rad = self.true_error(self._aim_point(target, goal_rad),
+                                             present.position_ticks)
         return SettleResult(
             goal_rad=goal_rad, goal_ticks=self._goal_ticks.copy(),
             present_rad=np.asarray(present.position_rad, dtype=float).copy(),
@@ -413,7 +445,7 @@ class Controller:
             planned_duration_s=planned_duration_s,
             duration_s=self._clock() - started_at, target=target,
             targets=(0 if target is None else 1) if targets is None else targets,
-            stats=self._stats_since(mark))
+            stats=self._stats_since(mark), true_pointing_error_rad=true_error_rad)
 
     def _loop(self, step: Callable[[], bool]) -> None:
         """Run ``step`` once per tick, from the next deadline, until it returns False."""
@@ -451,17 +483,30 @@ class Controller:
             read = self.ticker.ticks % self.options.read_every_ticks == 0
         present = self._read() if read else None
         if self.log is not None or self.on_tick is not None:
+            true_error_rad = None
+            if present is not None and self.true_error is not None and self.log is not None:
+                true_error_rad = self.true_error(
+                    self._aim_point(self._target, self._commanded_rad), present.position_ticks)
             record = TickRecord(
                 t_s=(self.ticker.t0 - self._session_t0) + self.ticker.elapsed_s,
                 cmd_rad=self._commanded_rad, goal_ticks=self._goal_ticks,
                 present_ticks=None if present is None else present.position_ticks,
                 present_rad=None if present is None else present.position_rad,
-                wrote=cmd_rad is not None)
+                wrote=cmd_rad is not None, true_error_rad=true_error_rad)
             if self.log is not None:
                 self.log.write(record)
             if self.on_tick is not None:
                 self.on_tick(record)
         return present
+
+    def _aim_point(self, target, angles_rad) -> np.ndarray:
+        """The world point (3,) true errors are measured against: ``target``, or without
+        one a point :data:`FAR_M` out along the boresight of ``angles_rad``."""
+        if target is not None:
+            return np.asarray(target, dtype=float)
+        angles_rad = np.asarray(angles_rad, dtype=float)
+        pose = self.pantilt.forward(angles_rad[0], angles_rad[1])
+        return pose[:3, 3] + FAR_M * pose[:3, 0]
 
     def _boresight(self, angles_rad) -> np.ndarray:
         """The boresight direction (3,) in the world at (pan, tilt) ``angles_rad`` (2,) rad."""

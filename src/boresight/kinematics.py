@@ -28,6 +28,10 @@ Solving the look-at (:meth:`PanTilt.solve`) is closed form. With the target
 Each branch is then moved by multiples of 2 pi into the joint limits nearest
 ``near``; of the branches inside the limits with a positive range the one
 nearest ``near`` wins.
+
+A unit with a pointing model (:mod:`boresight.pointing_model`) is a subclass
+that replaces the chain (``_mount_from_boresight``), the branches
+(``_branches``) and ``angles_from_direction``; the rest works on it unchanged.
 """
 
 from __future__ import annotations
@@ -194,6 +198,13 @@ class PanTilt:
                            _vector(self.boresight_in_tilt, "boresight_in_tilt", 3))
         object.__setattr__(self, "pan_limits", _limits(self.pan_limits, "pan_limits"))
         object.__setattr__(self, "tilt_limits", _limits(self.tilt_limits, "tilt_limits"))
+
+    @property
+    def plain(self) -> PanTilt:
+        """The plain chain of this unit: itself (a pointing model's unit,
+        :class:`~boresight.pointing_model.CalibratedPanTilt`, drops its terms). The
+        trajectory layer turns joint angles into boresight orientations in it."""
+        return self
 
     # -- forward kinematics ------------------------------------------------------------
 

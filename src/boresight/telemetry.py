@@ -10,6 +10,8 @@ One row per controller tick, with the columns of :data:`COLUMNS`:
     The Goal Position ticks standing on the servos at that tick.
 ``pan_present_ticks, tilt_present_ticks, pan_present_rad, tilt_present_rad``
     The read-back Present Position, empty on ticks without a read.
+``true_error_deg`` (only in the log of a virtual unit with a truth, :data:`TRUE_ERROR_COLUMN`)
+    The true pointing error of the read-back pose, deg, empty on ticks without a read.
 
 :class:`TickLog` writes them and is flushed and closed on every exit path: use
 it as a context manager (errors and Ctrl-C included). :func:`read_tick_log`
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 from dataclasses import dataclass
 
@@ -30,6 +33,8 @@ from boresight.errors import BoresightError
 
 COLUMNS = ("t_s", "pan_cmd_rad", "tilt_cmd_rad", "pan_goal_ticks", "tilt_goal_ticks",
            "pan_present_ticks", "tilt_present_ticks", "pan_present_rad", "tilt_present_rad")
+#: The last column of a virtual unit's log whose truth is known (``[sim.truth]``).
+TRUE_ERROR_COLUMN = "true_error_deg"
 
 
 @dataclass(frozen=True)
@@ -50,6 +55,8 @@ class TickRecord:
         Read-back (pan, tilt), rad; None on a tick without a read.
     wrote : bool
         True if this tick sent a sync write (False while settling or dwelling).
+    true_error_rad : float or None
+        The true pointing error of the read-back pose (a virtual unit's truth), rad.
     """
 
     t_s: float
@@ -58,6 +65,7 @@ class TickRecord:
     present_ticks: np.ndarray | None
     present_rad: np.ndarray | None
     wrote: bool
+    true_error_rad: float | None = None
 
 
 class TickLog:
@@ -69,6 +77,8 @@ class TickLog:
         The file to (over)write.
     flush_every : int
         Hand rows to the OS at least every this many rows.
+    true_error : bool
+        Add the :data:`TRUE_ERROR_COLUMN` (a virtual unit with a truth).
 
     Raises
     ------
@@ -80,9 +90,11 @@ class TickLog:
     path, so a Ctrl-C or an error leaves a complete log of the ticks that ran).
     """
 
-    def __init__(self, path: str | os.PathLike, flush_every: int = 100):
+    def __init__(self, path: str | os.PathLike, flush_every: int = 100,
+                 true_error: bool = False):
         self.path = os.fspath(path)
         self._flush_every = flush_every
+        self._true_error = true_error
         try:
             self._file: io.TextIOWrapper | None = open(  # noqa: SIM115 - closed in close()
                 self.path, "w", newline="", encoding="utf-8")
@@ -90,7 +102,7 @@ class TickLog:
             raise BoresightError(f"{self.path}: cannot write tick log: "
                                  f"{error.strerror}") from None
         self._writer = csv.writer(self._file)
-        self._writer.writerow(COLUMNS)
+        self._writer.writerow(COLUMNS + ((TRUE_ERROR_COLUMN,) if true_error else ()))
         self._pending = 0
         self.rows = 0
 
@@ -101,6 +113,9 @@ class TickLog:
         else:
             present = (int(record.present_ticks[0]), int(record.present_ticks[1]),
                        repr(float(record.present_rad[0])), repr(float(record.present_rad[1])))
+        if self._true_error:
+            present += ("" if record.true_error_rad is None
+                        else repr(math.degrees(record.true_error_rad)),)
         self._writer.writerow((repr(float(record.t_s)), repr(float(record.cmd_rad[0])),
                                repr(float(record.cmd_rad[1])), int(record.goal_ticks[0]),
                                int(record.goal_ticks[1])) + present)
@@ -134,8 +149,9 @@ def read_tick_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
     Returns
     -------
     dict of str to numpy.ndarray, each shape (rows,)
-        One float array per column of :data:`COLUMNS`; NaN where a cell is empty
-        (present columns on ticks without a read).
+        One float array per column of :data:`COLUMNS` (and :data:`TRUE_ERROR_COLUMN`
+        where the log has it); NaN where a cell is empty (present columns on ticks
+        without a read).
 
     Raises
     ------
@@ -149,17 +165,18 @@ def read_tick_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
             rows = list(csv.reader(file))
     except OSError as error:
         raise BoresightError(f"{name}: cannot read tick log: {error.strerror}") from None
-    if not rows or tuple(rows[0]) != COLUMNS:
+    columns = tuple(rows[0]) if rows else ()
+    if columns not in (COLUMNS, COLUMNS + (TRUE_ERROR_COLUMN,)):
         raise BoresightError(f"{name}: not a boresight tick log (header "
                              f"{rows[0] if rows else 'missing'!r})")
     body = []
     for line, row in enumerate(rows[1:], start=2):
-        if len(row) != len(COLUMNS):
+        if len(row) != len(columns):
             raise BoresightError(f"{name}: line {line}: bad tick-log row: {len(row)} cells, "
-                                 f"want {len(COLUMNS)}")
+                                 f"want {len(columns)}")
         try:
             body.append([float(cell) if cell else np.nan for cell in row])
         except ValueError as error:
             raise BoresightError(f"{name}: line {line}: bad tick-log row: {error}") from None
-    table = np.array(body, dtype=float).reshape(len(body), len(COLUMNS))
-    return {name: table[:, i] for i, name in enumerate(COLUMNS)}
+    table = np.array(body, dtype=float).reshape(len(body), len(columns))
+    return {name: table[:, i] for i, name in enumerate(columns)}

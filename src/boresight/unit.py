@@ -18,6 +18,7 @@ from boresight.controller import Controller, ControllerOptions
 from boresight.errors import ConfigError
 from boresight.kinematics import PanTilt
 from boresight.planning import MotionLimits, MoveOptions
+from boresight.pointing_model import CalibratedPanTilt, angle_off_boresight
 from boresight.telemetry import TickLog
 
 #: Allowance past a reply's wire time on a virtual bus the root spawned, ms: a servo
@@ -29,8 +30,12 @@ _JOINT_KEYS = {"model": "model", "zero_ticks": "zero_ticks", "max_rad": "max_deg
 
 
 def pantilt_from_settings(settings: config.Settings) -> PanTilt:
-    """The unit a config describes (``[mount]`` and the joints' limits)."""
+    """The unit a config describes (``[mount]`` and the joints' limits): with a
+    ``[calibration]``, a :class:`~boresight.pointing_model.CalibratedPanTilt` of its terms."""
     mount = settings.mount
+    if settings.calibration is not None:
+        return CalibratedPanTilt.from_terms(mount.position_m, settings.calibration,
+                                            settings.pan.limits_rad, settings.tilt.limits_rad)
     return PanTilt(
         world_from_mount=geometry.transform_from(geometry.matrix_from_rpy(mount.rpy_rad),
                                                  mount.position_m),
@@ -224,12 +229,35 @@ def controller_options_from_settings(settings: config.Settings) -> ControllerOpt
         limits=motion_limits_from_settings(settings))
 
 
+def true_error_from_link(link: dynamixel.PortLink) -> Callable | None:
+    """On a virtual bus with a ``[sim.truth]`` (``link.sim``), the true pointing error a
+    :class:`~boresight.controller.Controller` reports: ``(target (3,) m, present ticks
+    (2,)) -> rad``, from the bus's virtual camera; else None."""
+    sim = getattr(link, "sim", None)
+    if sim is None or sim.settings.truth is None:
+        return None
+
+    def true_error_rad(target, present_ticks) -> float:
+        return float(angle_off_boresight(sim.sighting(target, ticks=present_ticks)))
+
+    return true_error_rad
+
+
+def _truth_behind(settings: config.Settings, port: str | dynamixel.PortLink | None) -> bool:
+    """Whether :func:`open_transport` of ``port`` gives a virtual bus with a truth."""
+    if isinstance(port, dynamixel.PortLink):
+        return true_error_from_link(port) is not None
+    return settings.sim.truth is not None and (port or settings.bus.port) in TRANSPORTS
+
+
 def controller_from_settings(settings: config.Settings, driver: dynamixel.Driver,
                              pantilt: PanTilt, log: TickLog | None = None) -> Controller:
     """A :class:`~boresight.controller.Controller` over an entered ``driver``, on the
     real clock, writing ticks to ``log`` (a :class:`~boresight.telemetry.TickLog`)
-    if given."""
-    return Controller(controller_options_from_settings(settings), driver, pantilt, log=log)
+    if given; on a virtual bus with a truth it reports true pointing errors too
+    (:func:`true_error_from_link`)."""
+    return Controller(controller_options_from_settings(settings), driver, pantilt, log=log,
+                      true_error=true_error_from_link(driver.link))
 
 
 # -- the whole unit --------------------------------------------------------------------------
@@ -241,9 +269,11 @@ def open_unit(settings: config.Settings, pantilt: PanTilt, port: str | None = No
     (default ``settings.bus.port``), logging to ``log_path`` (if given).
 
     On every exit path (errors, Ctrl-C included) the driver applies the torque
-    policy and closes, then the log is flushed and closed.
+    policy and closes, then the log is flushed and closed. On a virtual bus with a
+    truth the log has a true error column.
     """
     with contextlib.ExitStack() as stack:
-        log = stack.enter_context(TickLog(log_path)) if log_path else None
+        log = stack.enter_context(TickLog(log_path, true_error=_truth_behind(settings, port))
+                                  ) if log_path else None
         driver = stack.enter_context(driver_from_settings(settings, port))
         yield controller_from_settings(settings, driver, pantilt, log=log)

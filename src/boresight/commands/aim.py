@@ -240,6 +240,9 @@ def result_text(result: SettleResult) -> str:
         + f" (planned move {result.planned_duration_s:.3f} s)",
         f"loop     {result.stats.text()}",
     ]
+    if result.true_pointing_error_rad is not None:
+        lines.insert(-1, f"true pointing error {math.degrees(result.true_pointing_error_rad):.4f}"
+                         " deg (the virtual unit's [sim.truth])")
     return "\n".join(lines)
 
 

@@ -47,6 +47,7 @@ from boresight.errors import BusError
 from boresight.sim import protocol
 from boresight.sim.engine import Engine
 from boresight.sim.protocol import PacketParser
+from boresight.sim.truth import camera_of
 
 #: Gap rule inside a packet in instant timing: generous, the machine may be loaded, s.
 INSTANT_BYTE_GAP_S = 0.1
@@ -200,6 +201,12 @@ class VirtualBus:
         Shutdown), until Reboot."""
         self._call("latch", servo_id, int(bits))
 
+    def sighting(self, target, is_direction: bool = False, ticks=None) -> tuple[float, ...]:
+        """Where ``target`` lies from the true boresight (``[sim.truth]``): its unit
+        direction in the true boresight frame (:meth:`VirtualCamera.sighting`)."""
+        return self._call("sighting", tuple(float(v) for v in target), bool(is_direction),
+                          None if ticks is None else tuple(int(t) for t in ticks))
+
 
 def _close_inherited_ttys() -> None:
     """A forked bus must not keep the parent's serial ports (other buses' ptys) open."""
@@ -233,6 +240,8 @@ def _control(engine: Engine, request: tuple) -> Any:
         return engine.set_faults(args[0], args[1])
     if kind == "latch":
         return engine.servo(args[0]).latch_hardware_error(args[1])
+    if kind == "sighting":
+        return camera_of(engine).sighting(*args)
     raise BusError(f"virtual bus: unknown control request {kind!r}")
 
 

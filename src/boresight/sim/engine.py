@@ -20,6 +20,7 @@ from boresight.errors import BusError
 from boresight.sim import protocol
 from boresight.sim.protocol import Packet
 from boresight.sim.servo import Servo
+from boresight.sim.truth import VirtualCamera
 
 #: The spy log keeps at most this many instructions (the oldest go first).
 INSTRUCTION_LOG_LIMIT = 1_000_000
@@ -66,6 +67,9 @@ class Engine:
         register = baud_register_for(baud)
         self.servos = [Servo.from_settings(s, clock, register) for s in settings.servos]
         self.instruction_log: list[tuple[float, int, int, bytes]] = []
+        #: Where the unit really points, told as a camera would (None without a truth).
+        self.camera = None if settings.truth is None else VirtualCamera(settings.truth,
+                                                                        self.servo)
         self._bus_faults = settings.faults
         # Keyed by the servo object's identity: its ID register may change.
         self._servo_faults: dict[int, FaultSettings] = {}

@@ -36,6 +36,7 @@ from boresight.codes import baud_register_for
 from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
 from boresight.sim.engine import Engine
+from boresight.sim.truth import camera_of
 from boresight.sim.wire import WireSchedule
 
 #: The name of an in-process bus's port (what the SDK's port handler is given).
@@ -201,6 +202,12 @@ class InProcessBus:
         Shutdown), until Reboot."""
         with self._lock:
             self._started().servo(servo_id).latch_hardware_error(int(bits))
+
+    def sighting(self, target, is_direction: bool = False, ticks=None) -> tuple[float, ...]:
+        """Where ``target`` lies from the true boresight (``[sim.truth]``): its unit
+        direction in the true boresight frame (:meth:`VirtualCamera.sighting`)."""
+        with self._lock:
+            return camera_of(self._started()).sighting(target, is_direction, ticks)
 
     # -- the wire, for InProcessSerial ---------------------------------------------
 

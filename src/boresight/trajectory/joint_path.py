@@ -3,10 +3,11 @@
 A move from ``start`` to ``goal`` (both (pan, tilt), rad) follows the SLERP
 between the boresight orientations ``forward(start)`` and ``forward(goal)``. Each
 orientation on the way is turned back into (pan, tilt) through its boresight
-direction (:meth:`PanTilt.angles_from_direction`, the branch nearest the
-previous sample), so the path ends exactly at the goal, parallax included. The
-path is computed once, on a grid of the path parameter ``s`` in [0, 1], and
-stored as a C1 piecewise cubic (Hermite) ``q(s)``: :class:`JointPath`. A time
+direction (:meth:`PanTilt.angles_from_direction` of the unit's
+:attr:`~PanTilt.plain` chain, the branch nearest the previous sample), so the
+path ends exactly at the goal, parallax included. The path is computed once,
+on a grid of the path parameter ``s`` in [0, 1], and stored as a C1 piecewise
+cubic (Hermite) ``q(s)``: :class:`JointPath`. A time
 scaling ``s(t)`` runs it (:class:`PathScaling`, the base of the fixed-shape and
 the time-optimal scalings).
 
@@ -267,7 +268,7 @@ def slerp_path(pantilt: PanTilt, start, goal) -> JointPath | None:
     s_nodes = np.interp(np.linspace(0.0, cumulative[-1], _FINE_SEGMENTS + 1), cumulative, s_coarse)
     s_nodes[0], s_nodes[-1] = 0.0, 1.0
     near = np.stack([np.interp(s_nodes, s_coarse, coarse[:, i]) for i in range(2)], axis=-1)
-    q = pantilt.angles_from_direction(directions(s_nodes), near=near)
+    q = pantilt.plain.angles_from_direction(directions(s_nodes), near=near)
     if np.max(np.abs(q[-1] - goal)) > PATH_TOL_RAD or np.max(np.abs(q[0] - start)) > PATH_TOL_RAD:
         return None
     (pan_lo, pan_hi), (tilt_lo, tilt_hi) = pantilt.pan_limits, pantilt.tilt_limits

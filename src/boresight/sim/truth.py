@@ -1,0 +1,84 @@
+"""The virtual unit's truth (``[sim.truth]``) and the camera that tells it.
+
+The servos of the virtual bus stay servos: they turn to the ticks they are
+sent and report them. ``[sim.truth]`` decides only where the boresight then
+really points: the unit's true mount rotation, index errors, axis skew,
+collimation and offsets (a :class:`~boresight.pointing_model.PointingTerms`),
+which the config's kinematics do not know. :class:`VirtualCamera` tells it as a
+camera on the boresight would: a target's direction in the true boresight
+frame, from which :func:`~boresight.pointing_model.offsets_from_vector` gives
+where it appears on the image and
+:func:`~boresight.pointing_model.angle_off_boresight` the true pointing error.
+Both buses answer it as a control request (``sighting``), beside their
+register backdoor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from boresight.config import JointSettings, TruthSettings
+from boresight.errors import BusError
+from boresight.pointing_model import CalibratedPanTilt
+
+
+class VirtualCamera:
+    """A camera on the true boresight of the virtual unit.
+
+    Parameters
+    ----------
+    truth : TruthSettings
+        The unit's true pointing terms and which servo turns which joint.
+    servo : callable (servo_id) -> boresight.sim.servo.Servo
+        The bus's servo by ID (the engine's :meth:`~boresight.sim.engine.Engine.servo`).
+    """
+
+    def __init__(self, truth: TruthSettings, servo: Callable):
+        self.truth = truth
+        self.pantilt = CalibratedPanTilt.from_terms(
+            truth.position_m, truth.terms, truth.pan.limits_rad, truth.tilt.limits_rad)
+        self._servo = servo
+
+    def angles_rad(self, ticks: Sequence[int] | None = None) -> np.ndarray:
+        """The joints' angles (pan, tilt), rad, at Present Position ``ticks`` (default:
+        the servos' now), read as the config's joints read them."""
+        joints: tuple[JointSettings, JointSettings] = (self.truth.pan, self.truth.tilt)
+        if ticks is None:
+            ticks = []
+            for joint in joints:
+                servo = self._servo(joint.servo_id)
+                servo.update()
+                ticks.append(servo.get("Present Position"))
+        return np.array([(int(t) - j.zero_ticks) * j.direction * j.model.rad_per_tick
+                         for t, j in zip(ticks, joints, strict=True)])
+
+    def sighting(self, target, is_direction: bool = False,
+                 ticks: Sequence[int] | None = None) -> tuple[float, float, float]:
+        """Where a target lies from the true boresight: its unit direction in the true
+        boresight frame (+x along the boresight, +y left, +z up).
+
+        Parameters
+        ----------
+        target : array_like, shape (3,)
+            A world point, m, or (``is_direction``) a world direction.
+        is_direction : bool
+            The target is a direction (at infinity: no parallax).
+        ticks : sequence of 2 int, optional
+            The (pan, tilt) Present Position to look from (default: where the servos
+            stand now), e.g. the ticks a client read back.
+        """
+        vector = self.pantilt.target_in_boresight(self.angles_rad(ticks), target, is_direction)
+        norm = float(np.linalg.norm(vector))
+        if norm == 0.0:
+            raise BusError("virtual camera: the target is the boresight's origin")
+        return tuple(float(v) / norm for v in vector)
+
+
+def camera_of(engine) -> VirtualCamera:
+    """The virtual camera of an :class:`~boresight.sim.engine.Engine`; ``BusError`` if its
+    settings have no ``[sim.truth]``."""
+    if engine.camera is None:
+        raise BusError("virtual bus: no [sim.truth] in the config, so no virtual camera")
+    return engine.camera
