@@ -245,12 +245,16 @@ class TruthSettings:
         The mount's position in the world (``[mount] position_m``), m.
     pan, tilt : JointSettings
         Which servo turns each joint, and how its ticks read as angles.
+    camera_noise_rad : float
+        Standard deviation of the virtual camera's reading of where a target
+        appears, per image axis (``camera_noise_deg``, default 0: exact), rad.
     """
 
     terms: PointingTerms
     position_m: tuple[float, float, float]
     pan: JointSettings
     tilt: JointSettings
+    camera_noise_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -397,7 +401,11 @@ def from_dict(data: dict[str, Any], path: str = "<settings>") -> Settings:
     sim = _sim(root.table("sim"), pan, tilt, bus, mount)
     site = _site(root.table("site"))
     rotator = _rotator(root.table("rotator"))
-    calibration = _pointing(root.table("calibration"), mount) if root.has("calibration") else None
+    calibration = None
+    if root.has("calibration"):
+        table = root.table("calibration")
+        calibration = _pointing(table, mount)
+        table.done()
     root.done()
     return Settings(path, mount, pan, tilt, bus, motion, controller, sim, site, rotator,
                     calibration)
@@ -686,16 +694,15 @@ def _sim(t: Table, pan: JointSettings, tilt: JointSettings, bus: BusSettings,
         timing=t.choice("timing", d.timing, TIMINGS),
         usb_latency_ms=t.number("usb_latency_ms", d.usb_latency_ms, lo=0.0, hi=1000.0),
         faults=_faults(t.table("faults")),
-        truth=TruthSettings(_pointing(t.table("truth"), mount), mount.position_m, pan, tilt)
-        if t.has("truth") else None,
+        truth=_truth(t.table("truth"), mount, pan, tilt) if t.has("truth") else None,
     )
     t.done()
     return settings
 
 
 def _pointing(t: Table, mount: MountSettings) -> PointingTerms:
-    """``[calibration]`` or ``[sim.truth]``: the pointing terms, each defaulting to the
-    config's (``[mount]``; zero for the index and axis errors)."""
+    """The pointing terms of ``[calibration]`` or ``[sim.truth]``, each defaulting to the
+    config's (``[mount]``; zero for the index and axis errors); the caller calls ``done``."""
     def angle_rad(key: str, hi_deg: float) -> float:
         return math.radians(t.number(key, 0.0, lo=-hi_deg, hi=hi_deg))
 
@@ -709,8 +716,16 @@ def _pointing(t: Table, mount: MountSettings) -> PointingTerms:
         tilt_axis_in_pan_m=t.vector3("tilt_axis_in_pan_m", mount.tilt_axis_in_pan_m),
         boresight_in_tilt_m=t.vector3("boresight_in_tilt_m", mount.boresight_in_tilt_m),
     )
-    t.done()
     return terms
+
+
+def _truth(t: Table, mount: MountSettings, pan: JointSettings,
+           tilt: JointSettings) -> TruthSettings:
+    """``[sim.truth]``: the pointing terms and ``camera_noise_deg``."""
+    settings = TruthSettings(_pointing(t, mount), mount.position_m, pan, tilt, math.radians(
+        t.number("camera_noise_deg", 0.0, lo=0.0, hi=1.0)))
+    t.done()
+    return settings
 
 
 def _site(t) -> SiteSettings:

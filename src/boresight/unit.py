@@ -18,7 +18,7 @@ from boresight.controller import Controller, ControllerOptions
 from boresight.errors import ConfigError
 from boresight.kinematics import PanTilt
 from boresight.planning import MotionLimits, MoveOptions
-from boresight.pointing_model import CalibratedPanTilt, angle_off_boresight
+from boresight.pointing_model import CalibratedPanTilt, PointingTerms, angle_off_boresight
 from boresight.telemetry import TickLog
 
 #: Allowance past a reply's wire time on a virtual bus the root spawned, ms: a servo
@@ -44,6 +44,16 @@ def pantilt_from_settings(settings: config.Settings) -> PanTilt:
         pan_limits=settings.pan.limits_rad,
         tilt_limits=settings.tilt.limits_rad,
     )
+
+
+def pointing_terms_from_settings(settings: config.Settings) -> PointingTerms:
+    """The pointing model a config aims by: its ``[calibration]``, else its ``[mount]``
+    (no index or axis errors)."""
+    if settings.calibration is not None:
+        return settings.calibration
+    mount = settings.mount
+    return PointingTerms(mount_rpy_rad=mount.rpy_rad, tilt_axis_in_pan_m=mount.tilt_axis_in_pan_m,
+                         boresight_in_tilt_m=mount.boresight_in_tilt_m)
 
 
 # -- transports: a port name -> the serial port the driver opens -----------------------------
@@ -238,13 +248,14 @@ def true_error_from_link(link: dynamixel.PortLink) -> Callable | None:
         return None
 
     def true_error_rad(target, present_ticks) -> float:
-        return float(angle_off_boresight(sim.sighting(target, ticks=present_ticks)))
+        return float(angle_off_boresight(sim.true_direction(target, ticks=present_ticks)))
 
     return true_error_rad
 
 
-def _truth_behind(settings: config.Settings, port: str | dynamixel.PortLink | None) -> bool:
-    """Whether :func:`open_transport` of ``port`` gives a virtual bus with a truth."""
+def truth_behind(settings: config.Settings, port: str | dynamixel.PortLink | None) -> bool:
+    """Whether :func:`open_transport` of ``port`` gives a virtual bus with a truth (whose
+    camera tells where the unit really points)."""
     if isinstance(port, dynamixel.PortLink):
         return true_error_from_link(port) is not None
     return settings.sim.truth is not None and (port or settings.bus.port) in TRANSPORTS
@@ -273,7 +284,7 @@ def open_unit(settings: config.Settings, pantilt: PanTilt, port: str | None = No
     truth the log has a true error column.
     """
     with contextlib.ExitStack() as stack:
-        log = stack.enter_context(TickLog(log_path, true_error=_truth_behind(settings, port))
+        log = stack.enter_context(TickLog(log_path, true_error=truth_behind(settings, port))
                                   ) if log_path else None
         driver = stack.enter_context(driver_from_settings(settings, port))
         yield controller_from_settings(settings, driver, pantilt, log=log)

@@ -41,6 +41,9 @@ class RunResult:
         Every move settled within the tolerance before its timeout.
     stats : LoopStats
         Loop statistics of the controller (made for the run, so: of the run).
+    max_true_pointing_error_rad : float or None
+        On a virtual unit with a truth: the largest true pointing error once a move
+        settled, rad; else None.
     """
 
     timeline: Timeline
@@ -49,6 +52,7 @@ class RunResult:
     max_tracking_error_rad: float
     settled: bool
     stats: LoopStats
+    max_true_pointing_error_rad: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``steps``, ``duration_s``, ``max_pointing_error_deg``, ... and
@@ -58,17 +62,23 @@ class RunResult:
                 "max_pointing_error_deg": math.degrees(self.max_pointing_error_rad),
                 "max_tracking_error_deg": math.degrees(self.max_tracking_error_rad),
                 "settled": self.settled}
+        if self.max_true_pointing_error_rad is not None:
+            data["true_pointing_error_deg"] = math.degrees(self.max_true_pointing_error_rad)
         data.update(self.stats.as_dict())
         return data
 
     def text(self) -> str:
-        """Two lines for people."""
+        """Two lines for people (three with a truth)."""
+        true = "" if self.max_true_pointing_error_rad is None else (
+            f"\ntrue pointing error {math.degrees(self.max_true_pointing_error_rad):.3f} deg "
+            "settled (the virtual unit's [sim.truth])")
         return (f"{self.timeline.script.path}: {plural(self.timeline.steps, 'step')} in "
                 f"{self.duration_s:.2f} s "
                 f"(planned {self.timeline.duration_s:.2f} s of motion), max pointing error "
                 f"{math.degrees(self.max_pointing_error_rad):.3f} deg settled, "
                 f"{math.degrees(self.max_tracking_error_rad):.3f} deg tracking"
-                f"{'' if self.settled else ' (a move did not settle)'}\n{self.stats.text()}")
+                f"{'' if self.settled else ' (a move did not settle)'}{true}\n"
+                f"{self.stats.text()}")
 
 
 class _Watch:
@@ -160,6 +170,7 @@ def execute(timeline: Timeline, controller, progress=None) -> RunResult:
             previous_hook(record)
 
     settle_errors_rad = [0.0]
+    true_errors_rad = []
     settled = True
     controller.on_tick = hook
     try:
@@ -174,9 +185,12 @@ def execute(timeline: Timeline, controller, progress=None) -> RunResult:
                 result = controller.settle(segment.targets_m if segment.kind == "look_at"
                                            else None)
                 settle_errors_rad.append(result.pointing_error_rad)
+                if result.true_pointing_error_rad is not None:
+                    true_errors_rad.append(result.true_pointing_error_rad)
                 settled = settled and result.settled
     finally:
         controller.on_tick = previous_hook
     return RunResult(timeline, watch.last_t_s - (watch.first_t_s or 0.0), max(settle_errors_rad),
-                     watch.max_tracking_error_rad, settled, controller.stats)
+                     watch.max_tracking_error_rad, settled, controller.stats,
+                     max(true_errors_rad) if true_errors_rad else None)
 

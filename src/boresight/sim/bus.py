@@ -201,11 +201,23 @@ class VirtualBus:
         Shutdown), until Reboot."""
         self._call("latch", servo_id, int(bits))
 
-    def sighting(self, target, is_direction: bool = False, ticks=None) -> tuple[float, ...]:
-        """Where ``target`` lies from the true boresight (``[sim.truth]``): its unit
-        direction in the true boresight frame (:meth:`VirtualCamera.sighting`)."""
-        return self._call("sighting", tuple(float(v) for v in target), bool(is_direction),
-                          None if ticks is None else tuple(int(t) for t in ticks))
+    def true_direction(self, target, is_direction: bool = False, ticks=None
+                       ) -> tuple[float, float, float]:
+        """Where ``target`` truly lies from the boresight (``[sim.truth]``): its unit
+        direction in the true boresight frame (:meth:`VirtualCamera.direction`)."""
+        return self._call("true_direction", *_camera_args(target, is_direction, ticks))
+
+    def camera_image(self, target, is_direction: bool = False, ticks=None
+                     ) -> tuple[float, float]:
+        """Where the virtual camera sees ``target``: (right, up), rad
+        (:meth:`VirtualCamera.image`)."""
+        return self._call("camera_image", *_camera_args(target, is_direction, ticks))
+
+
+def _camera_args(target, is_direction, ticks) -> tuple:
+    """A camera request's arguments as plain values for the pipe."""
+    return (tuple(float(v) for v in target), bool(is_direction),
+            None if ticks is None else tuple(int(t) for t in ticks))
 
 
 def _close_inherited_ttys() -> None:
@@ -240,8 +252,10 @@ def _control(engine: Engine, request: tuple) -> Any:
         return engine.set_faults(args[0], args[1])
     if kind == "latch":
         return engine.servo(args[0]).latch_hardware_error(args[1])
-    if kind == "sighting":
-        return camera_of(engine).sighting(*args)
+    if kind == "true_direction":
+        return camera_of(engine).direction(*args)
+    if kind == "camera_image":
+        return camera_of(engine).image(*args)
     raise BusError(f"virtual bus: unknown control request {kind!r}")
 
 

@@ -203,11 +203,19 @@ class InProcessBus:
         with self._lock:
             self._started().servo(servo_id).latch_hardware_error(int(bits))
 
-    def sighting(self, target, is_direction: bool = False, ticks=None) -> tuple[float, ...]:
-        """Where ``target`` lies from the true boresight (``[sim.truth]``): its unit
-        direction in the true boresight frame (:meth:`VirtualCamera.sighting`)."""
+    def true_direction(self, target, is_direction: bool = False, ticks=None
+                       ) -> tuple[float, float, float]:
+        """Where ``target`` truly lies from the boresight (``[sim.truth]``): its unit
+        direction in the true boresight frame (:meth:`VirtualCamera.direction`)."""
         with self._lock:
-            return camera_of(self._started()).sighting(target, is_direction, ticks)
+            return camera_of(self._started()).direction(target, is_direction, ticks)
+
+    def camera_image(self, target, is_direction: bool = False, ticks=None
+                     ) -> tuple[float, float]:
+        """Where the virtual camera sees ``target``: (right, up), rad
+        (:meth:`VirtualCamera.image`)."""
+        with self._lock:
+            return camera_of(self._started()).image(target, is_direction, ticks)
 
     # -- the wire, for InProcessSerial ---------------------------------------------
 

@@ -5,12 +5,11 @@ sent and report them. ``[sim.truth]`` decides only where the boresight then
 really points: the unit's true mount rotation, index errors, axis skew,
 collimation and offsets (a :class:`~boresight.pointing_model.PointingTerms`),
 which the config's kinematics do not know. :class:`VirtualCamera` tells it as a
-camera on the boresight would: a target's direction in the true boresight
-frame, from which :func:`~boresight.pointing_model.offsets_from_vector` gives
-where it appears on the image and
-:func:`~boresight.pointing_model.angle_off_boresight` the true pointing error.
-Both buses answer it as a control request (``sighting``), beside their
-register backdoor.
+camera on the boresight would: where a target appears on its image (with the
+camera's noise, ``camera_noise_deg``), and, for the true pointing error
+(:func:`~boresight.pointing_model.angle_off_boresight`), the target's exact
+direction in the true boresight frame. Both buses answer them as control
+requests (``true_direction``, ``camera_image``), beside their register backdoor.
 """
 
 from __future__ import annotations
@@ -21,7 +20,10 @@ import numpy as np
 
 from boresight.config import JointSettings, TruthSettings
 from boresight.errors import BusError
-from boresight.pointing_model import CalibratedPanTilt
+from boresight.pointing_model import CalibratedPanTilt, offsets_from_vector
+
+#: The seed of the camera's noise: a virtual unit's sightings repeat run after run.
+CAMERA_SEED = 0
 
 
 class VirtualCamera:
@@ -40,6 +42,7 @@ class VirtualCamera:
         self.pantilt = CalibratedPanTilt.from_terms(
             truth.position_m, truth.terms, truth.pan.limits_rad, truth.tilt.limits_rad)
         self._servo = servo
+        self._rng = np.random.default_rng(CAMERA_SEED)
 
     def angles_rad(self, ticks: Sequence[int] | None = None) -> np.ndarray:
         """The joints' angles (pan, tilt), rad, at Present Position ``ticks`` (default:
@@ -54,9 +57,9 @@ class VirtualCamera:
         return np.array([(int(t) - j.zero_ticks) * j.direction * j.model.rad_per_tick
                          for t, j in zip(ticks, joints, strict=True)])
 
-    def sighting(self, target, is_direction: bool = False,
-                 ticks: Sequence[int] | None = None) -> tuple[float, float, float]:
-        """Where a target lies from the true boresight: its unit direction in the true
+    def direction(self, target, is_direction: bool = False,
+                  ticks: Sequence[int] | None = None) -> tuple[float, float, float]:
+        """Where a target truly lies from the boresight: its unit direction in the true
         boresight frame (+x along the boresight, +y left, +z up).
 
         Parameters
@@ -74,6 +77,17 @@ class VirtualCamera:
         if norm == 0.0:
             raise BusError("virtual camera: the target is the boresight's origin")
         return tuple(float(v) / norm for v in vector)
+
+    def image(self, target, is_direction: bool = False,
+              ticks: Sequence[int] | None = None) -> tuple[float, float]:
+        """Where the camera sees a target: (right, up) of the image's centre, rad, as
+        :func:`~boresight.pointing_model.offsets_from_vector` of :meth:`direction`,
+        plus the camera's noise (``camera_noise_deg``, each axis)."""
+        right, up = offsets_from_vector(self.direction(target, is_direction, ticks)).tolist()
+        if self.truth.camera_noise_rad:
+            right, up = (v + self.truth.camera_noise_rad * self._rng.standard_normal()
+                         for v in (right, up))
+        return right, up
 
 
 def camera_of(engine) -> VirtualCamera:
