@@ -89,6 +89,38 @@ def wide_unit():
         pan_limits=(-3.1, 3.1), tilt_limits=(-1.2, math.radians(89.5)))
 
 
+def _truth_as_fitted(truth, yaw_rad: float = 0.0) -> dict[str, float]:
+    """A pointing truth (PointingTerms) in the terms a calibration fit with mount yaw held at
+    ``yaw_rad`` finds, edge units: mount yaw and pan zero turn alike, so
+    ``Rz(yaw) Ry(pitch) Rx(roll) Rz(-pan_zero)`` is decomposed again with the yaw given
+    (scipy's intrinsic YXZ angles)."""
+    import math
+
+    from scipy.spatial.transform import Rotation
+
+    from boresight import geometry
+
+    whole = geometry.matrix_from_rpy(truth.mount_rpy_rad) @ geometry.matrix_from_rpy(
+        (0.0, 0.0, -truth.pan_zero_rad))
+    pitch, roll, minus_zero = Rotation.from_matrix(
+        geometry.matrix_from_rpy((0.0, 0.0, -yaw_rad)) @ whole).as_euler("YXZ")
+    values = {"mount_roll_deg": roll, "mount_pitch_deg": pitch, "pan_zero_deg": -minus_zero,
+              "tilt_zero_deg": truth.tilt_zero_rad, "axis_skew_deg": truth.axis_skew_rad,
+              "collimation_deg": truth.collimation_rad}
+    values = {name: math.degrees(v) for name, v in values.items()}
+    for axis, letter in enumerate("xyz"):
+        values[f"tilt_axis_{letter}_m"] = truth.tilt_axis_in_pan_m[axis]
+        values[f"boresight_{letter}_m"] = truth.boresight_in_tilt_m[axis]
+    return values
+
+
+@pytest.fixture
+def truth_as_fitted():
+    """``truth_as_fitted(terms, yaw_rad=0)``: a virtual unit's truth as a calibration fit
+    states it (the calibration tests' reference)."""
+    return _truth_as_fitted
+
+
 @pytest.fixture(autouse=True)
 def no_leaked_ports_or_processes():
     """Fail a test that leaves a pty/serial fd or a child process behind."""

@@ -10,6 +10,7 @@ import pytest
 GEO = 'BoresightError geodetic targets need pymap3d: pip install "boresight[geo]"'
 SKY = ('BoresightError sky targets need skyfield, sgp4 and skyfield-data: '
        'pip install "boresight[sky]"')
+FIT = 'BoresightError calibrate fit needs scipy: pip install "boresight[fit]"'
 
 
 @pytest.mark.parametrize(("blocked", "feature", "says"), [
@@ -17,6 +18,7 @@ SKY = ('BoresightError sky targets need skyfield, sgp4 and skyfield-data: '
     ("skyfield", "boresight.sky", SKY),
     ("skyfield_data", "boresight.sky", SKY),
     ("skyfield", "boresight.passes", SKY),
+    ("scipy", "boresight.calibration.fit", FIT),
 ])
 def test_a_missing_extra_says_how_to_install_it(blocked, feature, says):
     # None in sys.modules makes "import blocked" raise ImportError, as if not installed.

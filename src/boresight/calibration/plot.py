@@ -17,9 +17,10 @@ def plot_residuals(result: FitResult, sightings, out_path: str | os.PathLike,
                    title: str = "") -> Path:
     """Plot each sighting's residual before and after the fit to an image file.
 
-    Left: the residuals on the image (right, up), deg, under the config's model
-    (grey) and the fitted one (blue). Right: each residual's size after the fit
-    (colour and dot size) at the sighting's pan and tilt, deg.
+    Left and middle: the residuals on the image (right, up), deg, under the
+    config's model and under the fitted one (each to its own scale). Right:
+    each residual's size after the fit (colour and dot size) at the sighting's
+    pan and tilt, deg.
 
     Raises
     ------
@@ -27,20 +28,21 @@ def plot_residuals(result: FitResult, sightings, out_path: str | os.PathLike,
         matplotlib missing, or the image cannot be written (naming the file).
     """
     figure_class = require_matplotlib()
-    before = np.degrees(result.offsets_before)
-    after = np.degrees(result.offsets_after)
     angles = np.degrees(np.array([s.angles_rad for s in sightings]))
-    figure = figure_class(figsize=(11.0, 4.8), layout="constrained")
-    vectors, by_pose = figure.subplots(1, 2)
-    vectors.scatter(before[:, 0], before[:, 1], s=14, color="0.6", label="before (config)")
-    vectors.scatter(after[:, 0], after[:, 1], s=14, color="tab:blue", label="after (fit)")
-    vectors.axhline(0.0, color="0.8", lw=0.8)
-    vectors.axvline(0.0, color="0.8", lw=0.8)
-    vectors.set_xlabel("residual right (deg)")
-    vectors.set_ylabel("residual up (deg)")
-    vectors.set_aspect("equal", adjustable="datalim")
-    vectors.legend(loc="best", fontsize="small")
-    vectors.grid(True, alpha=0.3)
+    figure = figure_class(figsize=(14.0, 4.6), layout="constrained")
+    before_ax, after_ax, by_pose = figure.subplots(1, 3)
+    for ax, offsets, color, title_text in (
+            (before_ax, result.offsets_before, "0.45", "before (the config's model)"),
+            (after_ax, result.offsets_after, "tab:blue", "after (the fitted model)")):
+        offsets_deg = np.degrees(offsets)
+        ax.scatter(offsets_deg[:, 0], offsets_deg[:, 1], s=16, color=color)
+        ax.axhline(0.0, color="0.8", lw=0.8)
+        ax.axvline(0.0, color="0.8", lw=0.8)
+        ax.set_xlabel("residual right (deg)")
+        ax.set_ylabel("residual up (deg)")
+        ax.set_title(title_text, fontsize="medium")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
     size = np.degrees(result.errors_after_rad)
     points = by_pose.scatter(angles[:, 0], angles[:, 1], c=size, s=30 + 400 * size / max(
         float(size.max()), 1e-12), cmap="viridis")
