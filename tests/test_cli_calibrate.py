@@ -130,6 +130,26 @@ def test_an_observer_program_centres_each_target(tmp_path, capsys):
         assert abs(right) <= TICK_DEG / 2 * math.cos(sighting.angles_rad[1]) + 1e-9
 
 
+def test_both_faces_where_the_tilt_passes_the_zenith(tmp_path, capsys):
+    over_the_top = tmp_path / "unit.toml"
+    over_the_top.write_text(UNIT.read_text().replace("max_deg = 85.0", "max_deg = 175.0"))
+    targets = tmp_path / "t.csv"
+    targets.write_text("name,x_m,y_m,z_m\nmast,3.0,1.0,0.5\nroof,4.0,2.3,2.0\n")
+    out = tmp_path / "s.csv"
+    report = _json(capsys, "calibrate", "collect", str(targets), "--auto", "--both-faces",
+                   "--out", str(out), "--config", str(over_the_top), "--port", "inprocess")
+    assert report["sightings"] == 4
+    faces = np.cos([s.angles_rad[1] for s in read_sightings(out)])
+    assert [s.name for s in read_sightings(out)] == ["mast", "mast", "roof", "roof"]
+    assert faces[0] * faces[1] < 0 and faces[2] * faces[3] < 0  # each target on each face
+    # Where the limits leave no other face, the target is sighted once and that is said.
+    report = _json(capsys, "calibrate", "collect", str(targets), "--auto", "--both-faces",
+                   "--out", str(out), "--config", str(UNIT), "--port", "inprocess")
+    assert report["sightings"] == 2
+    assert report["skipped"] == ["mast (other face): no other face inside the limits",
+                                 "roof (other face): no other face inside the limits"]
+
+
 class Terminal:
     """A ``boresight`` process on a pseudo-terminal: keys in, its screen out."""
 

@@ -343,9 +343,13 @@ def collect(controller, targets: Iterable[KnownTarget], centring, write: Callabl
 
 def _face_goal(pantilt, point: np.ndarray, near, face) -> np.ndarray | None:
     """The goal on the branch nearest ``near`` (``face`` None), or on the other face: the
-    solution nearest (pan + pi, pi - tilt) of the first, if that is another branch."""
+    solution nearest (pan +- pi, pi - tilt) of the first that is another branch (tilt on
+    the other side of the zenith), None if the limits hold none."""
     first = pantilt.solve(point, near=near)
     if face is None:
         return first
-    other = pantilt.solve(point, near=(first[0] + math.pi, math.pi - first[1]))
-    return None if np.sign(math.cos(other[1])) == np.sign(math.cos(first[1])) else other
+    for pan in (first[0] + math.pi, first[0] - math.pi):
+        other = pantilt.solve(point, near=(pan, math.pi - first[1]))
+        if math.cos(other[1]) * math.cos(first[1]) < 0.0:
+            return other
+    return None

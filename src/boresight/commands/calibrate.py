@@ -115,9 +115,9 @@ def run_collect(args: argparse.Namespace) -> int:
 
     tick_rad = [joint.model.rad_per_tick for joint in settings.joints]
     with contextlib.ExitStack() as stack:
+        writer = stack.enter_context(SightingWriter(args.out))  # before the unit moves
         controller = stack.enter_context(open_unit(settings, pantilt_from_settings(settings),
                                                    args.port, args.log))
-        writer = stack.enter_context(SightingWriter(args.out))
         if interactive:
             keys = stack.enter_context(collecting.terminal_keys())
             centring = collecting.KeyCentring(keys, tick_rad, math.radians(args.coarse_deg),
