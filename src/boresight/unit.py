@@ -239,12 +239,19 @@ def controller_options_from_settings(settings: config.Settings) -> ControllerOpt
         limits=motion_limits_from_settings(settings))
 
 
-def true_error_from_link(link: dynamixel.PortLink) -> Callable | None:
-    """On a virtual bus with a ``[sim.truth]`` (``link.sim``), the true pointing error a
-    :class:`~boresight.controller.Controller` reports: ``(target (3,) m, present ticks
-    (2,)) -> rad``, from the bus's virtual camera; else None."""
+def truth_bus(link: dynamixel.PortLink):
+    """The virtual bus behind ``link`` (``link.sim``) if it has a ``[sim.truth]``, whose
+    camera tells where the unit really points; else None."""
     sim = getattr(link, "sim", None)
-    if sim is None or sim.settings.truth is None:
+    return None if sim is None or sim.settings.truth is None else sim
+
+
+def true_error_from_link(link: dynamixel.PortLink) -> Callable | None:
+    """On a virtual bus with a ``[sim.truth]`` (:func:`truth_bus`), the true pointing error
+    a :class:`~boresight.controller.Controller` reports: ``(target (3,) m, present ticks
+    (2,)) -> rad``, from the bus's virtual camera; else None."""
+    sim = truth_bus(link)
+    if sim is None:
         return None
 
     def true_error_rad(target, present_ticks) -> float:
@@ -257,7 +264,7 @@ def truth_behind(settings: config.Settings, port: str | dynamixel.PortLink | Non
     """Whether :func:`open_transport` of ``port`` gives a virtual bus with a truth (whose
     camera tells where the unit really points)."""
     if isinstance(port, dynamixel.PortLink):
-        return true_error_from_link(port) is not None
+        return truth_bus(port) is not None
     return settings.sim.truth is not None and (port or settings.bus.port) in TRANSPORTS
 
 

@@ -31,6 +31,7 @@ from boresight.unit import (
     pantilt_from_settings,
     pointing_terms_from_settings,
     truth_behind,
+    truth_bus,
 )
 
 if sys.version_info >= (3, 11):
@@ -124,7 +125,12 @@ def run_collect(args: argparse.Namespace) -> int:
                                               echo)
         else:
             if args.auto:
-                observer = collecting.VirtualCameraObserver(controller.driver.link.sim)
+                sim = truth_bus(controller.driver.link)
+                if sim is None:  # a bus this command did not start
+                    raise UsageError("boresight calibrate collect: --auto needs the virtual "
+                                     "unit's camera, and the bus on this port is not one "
+                                     "this command started")
+                observer = collecting.VirtualCameraObserver(sim)
             centring = collecting.ObserverCentring(observer, tick_rad, echo)
         recorded, skipped = collecting.collect(controller, targets, centring, writer.write,
                                                echo, both_faces=args.both_faces)
