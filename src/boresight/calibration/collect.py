@@ -60,8 +60,8 @@ HELP = ("arrows: jog {coarse:g} deg, Shift+W/A/S/D: jog one tick, Enter: record,
         "q: end")
 
 
-class EndCollection(Exception):
-    """The person ended the collection (``q``): keep what was recorded."""
+class EndCollection(BoresightError):
+    """The person ended the collection (``q``): :func:`collect` keeps what was recorded."""
 
 
 def aim_point(target: KnownTarget, pantilt) -> np.ndarray:
