@@ -6,7 +6,8 @@ position profiles, ``servo`` one servo made of those three; ``engine`` the
 servos of a bus answering packets (no I/O); ``bus`` the pty process with
 timing, faults and the spy log, ``host_latency`` what it measures of its own
 wake-ups; ``detached`` the one bus that outlives a command (``boresight sim
---detach``) and that port ``"sim"`` attaches to. See :class:`VirtualBus`.
+--detach``) and that port ``"sim"`` attaches to; ``truth`` where the unit really
+points (``[sim.truth]``) and its virtual camera. See :class:`VirtualBus`.
 """
 
 from boresight.sim.bus import VirtualBus

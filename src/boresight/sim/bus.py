@@ -50,6 +50,7 @@ from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
 from boresight.sim.engine import Engine
 from boresight.sim.host_latency import HostLatency
+from boresight.sim.truth import camera_of
 from boresight.sim.wire import WireSchedule
 
 #: Niceness of the bus process (negative: favoured; ignored where not permitted).
@@ -221,6 +222,24 @@ class VirtualBus:
         Shutdown), until Reboot."""
         self._call("latch", servo_id, int(bits))
 
+    def true_direction(self, target, is_direction: bool = False, ticks=None
+                       ) -> tuple[float, float, float]:
+        """Where ``target`` truly lies from the boresight (``[sim.truth]``): its unit
+        direction in the true boresight frame (:meth:`VirtualCamera.direction`)."""
+        return self._call("true_direction", *_camera_args(target, is_direction, ticks))
+
+    def camera_image(self, target, is_direction: bool = False, ticks=None
+                     ) -> tuple[float, float]:
+        """Where the virtual camera sees ``target``: (right, up), rad
+        (:meth:`VirtualCamera.image`)."""
+        return self._call("camera_image", *_camera_args(target, is_direction, ticks))
+
+
+def _camera_args(target, is_direction, ticks) -> tuple:
+    """A camera request's arguments as plain values for the pipe."""
+    return (tuple(float(v) for v in target), bool(is_direction),
+            None if ticks is None else tuple(int(t) for t in ticks))
+
 
 def _close_inherited_ttys() -> None:
     """A forked bus must not keep the parent's serial ports (other buses' ptys) open."""
@@ -258,6 +277,10 @@ def _control(engine: Engine, wire: _Wire, internal_errors: list[str], request: t
         return engine.set_faults(args[0], args[1])
     if kind == "latch":
         return engine.servo(args[0]).latch_hardware_error(args[1])
+    if kind == "true_direction":
+        return camera_of(engine).direction(*args)
+    if kind == "camera_image":
+        return camera_of(engine).image(*args)
     raise BusError(f"virtual bus: unknown control request {kind!r}")
 
 
