@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from boresight import geometry
 from boresight.azel import azel_from_joints
 from boresight.errors import UnreachableTarget
+from boresight.follower import JointLimits, brake, follow, stopping_speed
 from boresight.kinematics import PanTilt
-from boresight.rotator.follower import JointLimits, brake, follow, stopping_speed
 from boresight.rotator.motion import Mode, RotatorMotion
 from boresight.rotator.protocol import MoveDirection
 from boresight.rotator.setpoints import SetpointRate

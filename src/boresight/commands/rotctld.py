@@ -23,9 +23,9 @@ from boresight import __version__, config
 from boresight.azel import azel_limits_rad, joints_from_azel
 from boresight.commands import emit, load_settings, unit_options
 from boresight.errors import ConfigError, UnreachableTarget, UsageError
+from boresight.follower import JointLimits
 from boresight.kinematics import PanTilt
 from boresight.rotator.controller_backend import ControllerRotator
-from boresight.rotator.follower import JointLimits
 from boresight.rotator.motion import RotatorMotion
 from boresight.rotator.server import RotctldServer, listen
 from boresight.rotator.setpoint_log import SetpointLog, setpoint_log_path

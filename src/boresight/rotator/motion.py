@@ -7,7 +7,7 @@ joint goals (:func:`~boresight.azel.joints_from_azel`), which
 steady stream's line, or a plain retarget); ``K`` is a retarget to the park
 position; ``M`` drives one joint toward its limit at a fraction of its speed
 limit; ``S`` brakes as fast as the limits allow and holds. Every tick the
-:mod:`~boresight.rotator.follower` moves the commanded state toward the
+:mod:`~boresight.follower` moves the commanded state toward the
 reference within the joints' position, speed and acceleration limits, so a new
 command during a move changes course with a continuous velocity.
 """
@@ -19,8 +19,8 @@ import enum
 import numpy as np
 
 from boresight.azel import joints_from_azel
+from boresight.follower import JointLimits, brake, follow
 from boresight.kinematics import PanTilt
-from boresight.rotator.follower import JointLimits, brake, follow
 from boresight.rotator.protocol import MoveDirection
 from boresight.rotator.setpoints import Reference, SetpointRate, rest_at
 
