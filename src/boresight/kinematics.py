@@ -50,6 +50,10 @@ LIMIT_TOL_RAD = 1e-12
 SOLVE_BLOCK = 16384
 #: Clamped candidates whose pointing errors differ by less than this, rad, tie.
 CLAMP_TIE_RAD = 1e-12
+#: How far out :meth:`PanTilt.solve_direction` puts a point to clamp a direction, m.
+FAR_M = 1e9
+#: A boresight with |cos tilt| below this is vertical: no pan rate follows a direction.
+VERTICAL_COS = 1e-12
 _JOINTS = ("pan", "tilt")
 #: ``near`` (and the joint limits) smaller than this, rad, cannot overflow a branch's
 #: cost (its squared distance from ``near``).
@@ -307,6 +311,95 @@ class PanTilt:
                 best_pan = np.where(better, pan_b, best_pan)
                 best_tilt = np.where(better, tilt_b, best_tilt)
         return np.stack(np.broadcast_arrays(best_pan, best_tilt), axis=-1)
+
+    def solve_direction(self, direction_in_world, near=None, clamp: bool = False):
+        """Pan/tilt looking along directions, inside the limits, nearest ``near``.
+
+        :meth:`angles_from_direction` picks the nearest of the equivalent
+        solutions without the limits; this also tries the other branch (over the
+        top) and the neighbouring pan turns, and keeps the nearest that fits.
+
+        Parameters
+        ----------
+        direction_in_world : array_like, shape (..., 3)
+            Directions (non-zero, any length).
+        near : array_like, shape (..., 2), optional
+            Preferred (pan, tilt), rad; default (0, 0).
+        clamp : bool
+            Instead of raising for a direction out of reach, return what
+            :meth:`solve` with ``clamp`` returns for a point
+            :data:`FAR_M` out along it (where the offsets' parallax is below
+            1e-10 rad).
+
+        Returns
+        -------
+        angles : numpy.ndarray, shape (..., 2)
+            (pan, tilt), rad, inside the limits.
+        pointing_error_rad : numpy.ndarray, shape (...)
+            Only with ``clamp=True``: the angle left between boresight and direction.
+
+        Raises
+        ------
+        UnreachableTarget
+            (Without ``clamp``) some direction has no solution inside the limits.
+        """
+        direction = geometry.as_finite_array(direction_in_world, "direction_in_world", 3)
+        near = np.zeros(2) if near is None else geometry.as_finite_array(near, "near", 2)
+        first = self.angles_from_direction(direction, near=near)
+        flipped = self.angles_from_direction(
+            direction, near=np.stack([first[..., 0] + math.pi, math.pi - first[..., 1]], -1))
+        candidates = np.stack([angles + (turn, 0.0) for angles in (first, flipped)
+                               for turn in (0.0, -TWO_PI, TWO_PI)])
+        lower = np.array([self.pan_limits[0], self.tilt_limits[0]])
+        upper = np.array([self.pan_limits[1], self.tilt_limits[1]])
+        inside = np.all((candidates >= lower - LIMIT_TOL_RAD)
+                        & (candidates <= upper + LIMIT_TOL_RAD), axis=-1)
+        if not np.all(np.any(inside, axis=0)):
+            if clamp:
+                far = self.world_from_mount[:3, 3] + FAR_M * geometry.normalize(direction)
+                return self.solve(far, near, clamp=True)
+            self.check_limits(first)  # raises, naming the joint and the excess
+        cost = np.where(inside, np.sum((candidates - near) ** 2, axis=-1), np.inf)
+        angles = np.clip(np.take_along_axis(candidates, np.argmin(cost, axis=0)[None, ..., None],
+                                            axis=0)[0], lower, upper)
+        return (angles, np.zeros(angles.shape[:-1])) if clamp else angles
+
+    def joint_velocity_from_angular_velocity(self, angles, angular_velocity_in_world
+                                             ) -> np.ndarray:
+        """Joint rates that turn the boresight as a direction turns.
+
+        The boresight ``b`` at (pan, tilt) has ``db/dpan = cos(tilt) e_pan`` and
+        ``db/dtilt = e_tilt`` (orthonormal, in the mount), so a direction turning
+        at ``w`` (``db/dt = w x b``) needs ``tilt' = (w x b) . e_tilt`` and
+        ``pan' = (w x b) . e_pan / cos(tilt)``; the twist about ``b`` plays no part.
+
+        Parameters
+        ----------
+        angles : array_like, shape (..., 2)
+            (pan, tilt) looking along the direction, rad.
+        angular_velocity_in_world : array_like, shape (..., 3)
+            The direction's angular velocity, rad/s, world frame.
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 2)
+            (pan, tilt) rates, rad/s; the pan's is 0 where the boresight is
+            vertical (no azimuth to turn).
+        """
+        angles = geometry.as_finite_array(angles, "angles", 2)
+        w = geometry.as_finite_array(angular_velocity_in_world, "angular_velocity_in_world", 3)
+        if not self._mount_is_identity:
+            w = w @ self._mount_rotation_t.T
+        cp, sp = np.cos(angles[..., 0]), np.sin(angles[..., 0])
+        ct, st = np.cos(angles[..., 1]), np.sin(angles[..., 1])
+        b = np.stack((cp * ct, sp * ct, st), axis=-1)
+        b_rate = np.cross(w, b)
+        tilt_rate = (-st * cp * b_rate[..., 0] - st * sp * b_rate[..., 1]
+                     + ct * b_rate[..., 2])
+        along_pan = -sp * b_rate[..., 0] + cp * b_rate[..., 1]
+        vertical = np.abs(ct) < VERTICAL_COS
+        pan_rate = np.where(vertical, 0.0, along_pan / np.where(vertical, 1.0, ct))
+        return np.stack((pan_rate, tilt_rate), axis=-1)
 
     def pointing_error(self, angles, target) -> np.ndarray:
         """Angle between the boresight and the line from its origin to the target.

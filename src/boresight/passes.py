@@ -6,28 +6,30 @@ plain joint limits and a direction solver, whether the unit can keep the
 target in its boresight: on which branch of the pan-tilt solution it should
 stay (``"normal"``, tilt within 90 deg of level, or ``"flipped"``, pan turned
 half a turn and tilt past the zenith), and where and for how long it cannot.
+:func:`follow_span` answers the same for any span of time and any target (the
+Sun over an afternoon).
 
 A direction has two pan-tilt solutions, ``(pan, tilt)`` and
 ``(pan + pi, pi - tilt)``, each up to whole turns. Following a pass the unit
 stays on one of them, or changes at the highest point (over the top: through
 the zenith the two meet while the azimuth turns half a turn at once). Near the
 zenith the normal branch swings the pan fast, and a pass crossing the pan
-stops fits only half a turn away. The follower is
-simulated with speed and acceleration limits (a braking-distance controller,
-``v = v_target + sign(e) sqrt(2 a |e|)``, as ArduPilot's ``sqrt_controller``
-in AP_Math/control.cpp), so a gap includes the time the unit needs to catch
-up again.
+stops fits only half a turn away. The follower is simulated with the
+controller's own per-joint follower (:mod:`boresight.follower`: speed,
+acceleration and position limits, the target's rate fed forward), so a gap
+includes the time the unit needs to catch up again.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from boresight.errors import ConfigError, GeometryError
+from boresight.follower import JointLimits, follow
 from boresight.sky import SkyTarget, skyfield_time, utc_s_from_datetime
 
 TWO_PI = 2.0 * math.pi
@@ -35,6 +37,9 @@ TWO_PI = 2.0 * math.pi
 SAMPLER_STEP_S = 2.0
 #: Pointing error above which a follower counts as off target, rad.
 DEFAULT_TOLERANCE_RAD = math.radians(0.1)
+#: Stands for "no limit" in the follower's speed and acceleration limits (finite, so its
+#: braking arithmetic stays finite), rad/s and rad/s^2.
+_UNLIMITED = 1e12
 
 
 @dataclass(frozen=True)
@@ -129,7 +134,7 @@ def _pass(target: SkyTarget, rise: float, culminations: list[float], set_: float
 
 @dataclass(frozen=True)
 class PassFollow:
-    """How a unit can follow one pass.
+    """How a unit can follow one pass (or span of time).
 
     Attributes
     ----------
@@ -155,6 +160,13 @@ class PassFollow:
         The largest time scale at which those speeds and accelerations stay
         within the limits (inf without limits): a run faster than this leaves a
         gap even where the target is within the joints' range.
+    times_utc_s : numpy.ndarray, shape (n,)
+        The sample times of the pass, POSIX UTC s.
+    path_rad : numpy.ndarray, shape (n, 2)
+        The target's (pan, tilt) at those times on the chosen branch and turns
+        (not limit-clipped), rad: what a follower should stay near.
+    top_utc_s : float
+        Where the over-the-top branches change, POSIX UTC s (the highest sample).
     """
 
     branch: str
@@ -164,6 +176,9 @@ class PassFollow:
     peak_rate_rad_s: tuple[float, float]
     peak_accel_rad_s2: tuple[float, float]
     max_time_scale: float
+    times_utc_s: np.ndarray = field(repr=False, compare=False, default=None)
+    path_rad: np.ndarray = field(repr=False, compare=False, default=None)
+    top_utc_s: float = math.nan
 
     @property
     def followable(self) -> bool:
@@ -209,14 +224,35 @@ def follow_pass(target: SkyTarget, pass_: Pass, solve: Solver,
     -------
     PassFollow
     """
+    return follow_span(target, pass_.rise_utc_s, pass_.set_utc_s, solve, pan_limits, tilt_limits,
+                       max_speed_rad_s=max_speed_rad_s, max_accel_rad_s2=max_accel_rad_s2,
+                       time_scale=time_scale, step_s=step_s, tolerance_rad=tolerance_rad)
+
+
+def follow_span(target: SkyTarget, start_utc_s: float, end_utc_s: float, solve: Solver,
+                pan_limits: tuple[float, float], tilt_limits: tuple[float, float], *,
+                max_speed_rad_s: tuple[float, float] | None = None,
+                max_accel_rad_s2: tuple[float, float] | None = None, time_scale: float = 1.0,
+                step_s: float = 0.1, tolerance_rad: float = DEFAULT_TOLERANCE_RAD,
+                sampler_step_s: float = SAMPLER_STEP_S) -> PassFollow:
+    """:func:`follow_pass` for any target from ``start_utc_s`` to ``end_utc_s`` (POSIX UTC s).
+
+    ``sampler_step_s`` spaces the exact evaluations of the target (a
+    :class:`~boresight.sky.SampledTarget`), s; the other parameters are
+    :func:`follow_pass`'s.
+    """
     if not (time_scale > 0.0 and step_s > 0.0 and tolerance_rad > 0.0):
         raise GeometryError(f"follow_pass needs time_scale, step_s and tolerance_rad > 0, got "
                             f"{time_scale}, {step_s} and {tolerance_rad}")
-    count = max(2, int(math.ceil(pass_.duration_s / step_s)) + 1)
-    times = np.linspace(pass_.rise_utc_s, pass_.set_utc_s, count)
+    duration_s = end_utc_s - start_utc_s
+    if not duration_s > 0.0:
+        raise GeometryError(f"follow_span needs end_utc_s > start_utc_s, got {start_utc_s} and "
+                            f"{end_utc_s}")
+    count = max(2, int(math.ceil(duration_s / step_s)) + 1)
+    times = np.linspace(start_utc_s, end_utc_s, count)
     step = times[1] - times[0]
     # Exact every 2 s, Hermite between: 1.5e-6 deg on the ISS's zenith pass, and cheap.
-    sampled = target.sampled(pass_.rise_utc_s, pass_.duration_s, step_s=SAMPLER_STEP_S)
+    sampled = target.sampled(start_utc_s, duration_s, step_s=min(sampler_step_s, duration_s))
     direction = np.array([sampled(t)[0] for t in times])
     normal = _normal_branch(np.asarray(solve(direction), dtype=float))
     flipped = np.column_stack((normal[:, 0] + math.pi, math.pi - normal[:, 1]))
@@ -253,7 +289,8 @@ def follow_pass(target: SkyTarget, pass_: Pass, solve: Solver,
         max_error_rad=float(np.max(errors[best])),
         peak_rate_rad_s=tuple(float(r) for r in peak_rate * time_scale),
         peak_accel_rad_s2=tuple(float(a) for a in peak_accel * time_scale**2),
-        max_time_scale=_max_time_scale(peak_rate, peak_accel, max_speed_rad_s, max_accel_rad_s2))
+        max_time_scale=_max_time_scale(peak_rate, peak_accel, max_speed_rad_s, max_accel_rad_s2),
+        times_utc_s=times, path_rad=path, top_utc_s=float(times[top - 1]))
 
 
 def _normal_branch(angles: np.ndarray) -> np.ndarray:
@@ -292,28 +329,25 @@ def _follow(paths: np.ndarray, limits: np.ndarray, dt: float, max_speed, max_acc
 
     Each starts on its path's first point (clamped into the limits) moving with
     it (acquiring the pass is the controller's move, not part of following it);
-    each step it moves at the path's rate plus a correction of the error left
-    after that feed-forward which can still brake in time,
-    ``sign(e) min(sqrt(2 a |e|), |e| / dt)``, speed- and acceleration-limited,
-    and stops at a limit.
+    each step :func:`boresight.follower.follow` moves it toward the path's next
+    point, clipped into the limits, with the path's rate fed forward (zero
+    where clipped), as the controller follows a moving target.
     """
-    speed = np.full(2, np.inf) if max_speed is None else np.asarray(max_speed, dtype=float)
-    accel = None if max_accel is None else np.asarray(max_accel, dtype=float)
+    unlimited = np.full(2, _UNLIMITED)
+    joint_limits = JointLimits(
+        lower_rad=limits[:, 0], upper_rad=limits[:, 1],
+        speed_rad_s=unlimited if max_speed is None else np.asarray(max_speed, dtype=float),
+        accel_rad_s2=unlimited if max_accel is None else np.asarray(max_accel, dtype=float))
     path_rates = np.gradient(paths, dt, axis=1)
-    position = np.clip(paths[:, 0], limits[:, 0], limits[:, 1])
-    velocity = np.clip(path_rates[:, 0], -speed, speed)
+    inside = np.clip(paths, limits[:, 0], limits[:, 1])
+    rates = np.where(inside == paths, path_rates, 0.0)
+    position = inside[:, 0]
+    velocity = np.clip(rates[:, 0], -joint_limits.speed_rad_s, joint_limits.speed_rad_s)
     reached = np.empty_like(paths)
-    for i in range(paths.shape[1]):
-        error = paths[:, i] - position - path_rates[:, i] * dt  # left after the feed-forward
-        catch_up = np.abs(error) / dt
-        if accel is not None:
-            catch_up = np.minimum(catch_up, np.sqrt(2.0 * accel * np.abs(error)))
-        wanted = np.clip(path_rates[:, i] + np.sign(error) * catch_up, -speed, speed)
-        if accel is not None:
-            wanted = velocity + np.clip(wanted - velocity, -accel * dt, accel * dt)
-        moved = position + wanted * dt
-        position = np.clip(moved, limits[:, 0], limits[:, 1])
-        velocity = np.where(moved == position, wanted, 0.0)
+    reached[:, 0] = position
+    for i in range(1, paths.shape[1]):
+        position, velocity = follow(position, velocity, inside[:, i], rates[:, i],
+                                    joint_limits, dt)
         reached[:, i] = position
     return _angle_between(reached, paths)
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from boresight import paths
 from boresight.errors import BoresightError, ConfigError, GeometryError, UnreachableTarget
-from boresight.kinematics import LIMIT_TOL_RAD, PanTilt
+from boresight.kinematics import PanTilt
 from boresight.planning import (
     MotionLimits,
     MoveLike,
@@ -383,7 +383,8 @@ class _Planner:
                     if step.frames == "frenet" else "")
             with self.at(step, "frames", hint):
                 directions = paths.rail_directions(points_m, step.frames, step.look_in_frame)
-            angles_rad = self.chain(step, self.direction_angles, directions, "look direction")
+            angles_rad = self.chain(step, self.pantilt.solve_direction, directions,
+                                    "look direction")
             extra["directions"] = directions
         else:
             angles_rad = self.chain(step, self.pantilt.solve, points_m, "target")
@@ -391,29 +392,6 @@ class _Planner:
         self.check_joint_rates(step, angles_rad)
         self.add(label, "approach", self.move(step, angles_rad[0]), True)
         self.add(label, "path", SampledPath(angles_rad, self.rate_hz), False, **extra)
-
-    def direction_angles(self, directions: np.ndarray, near) -> np.ndarray:
-        """(pan, tilt) looking along ``directions`` (..., 3), inside the limits, nearest ``near``.
-
-        ``PanTilt.angles_from_direction`` picks the nearest of the equivalent
-        solutions without the limits; this also tries the other branch (over the
-        top) and the neighbouring pan turns, and keeps the nearest that fits.
-        Returns (..., 2) rad; raises ``UnreachableTarget`` if some direction has none.
-        """
-        first = self.pantilt.angles_from_direction(directions, near=near)
-        flipped = self.pantilt.angles_from_direction(
-            directions, near=np.stack([first[..., 0] + math.pi, math.pi - first[..., 1]], -1))
-        candidates = np.stack([angles + (turn, 0.0) for angles in (first, flipped)
-                               for turn in (0.0, -2.0 * math.pi, 2.0 * math.pi)])
-        lower = np.array([self.pantilt.pan_limits[0], self.pantilt.tilt_limits[0]])
-        upper = np.array([self.pantilt.pan_limits[1], self.pantilt.tilt_limits[1]])
-        inside = np.all((candidates >= lower - LIMIT_TOL_RAD)
-                        & (candidates <= upper + LIMIT_TOL_RAD), axis=-1)
-        if not np.all(np.any(inside, axis=0)):
-            self.pantilt.check_limits(first)  # raises, naming the joint and the excess
-        cost = np.where(inside, np.sum((candidates - near) ** 2, axis=-1), np.inf)
-        return np.take_along_axis(candidates, np.argmin(cost, axis=0)[None, ..., None],
-                                  axis=0)[0]
 
     def chain(self, step: PathStep, solve, items: np.ndarray, what: str) -> np.ndarray:
         """Solve every path sample, each on the branch nearest the previous one.
