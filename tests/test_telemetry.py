@@ -9,12 +9,12 @@ from boresight.errors import BoresightError
 from boresight.telemetry import COLUMNS, TickLog, TickRecord, read_tick_log
 
 
-def _record(k: int, read: bool) -> TickRecord:
+def _record(k: int, read: bool, target_direction=None) -> TickRecord:
     return TickRecord(t_s=k * 0.01, cmd_rad=np.array([0.1 * k, -0.05 * k]),
                       goal_ticks=np.array([2048 + k, 2048 - k]),
                       present_ticks=np.array([2047 + k, 2049 - k]) if read else None,
                       present_rad=np.array([0.1 * k - 0.001, -0.05 * k + 0.001]) if read
-                      else None, wrote=True)
+                      else None, wrote=True, target_direction=target_direction)
 
 
 def test_header_and_rows_are_the_issue_columns(tmp_path):
@@ -22,12 +22,15 @@ def test_header_and_rows_are_the_issue_columns(tmp_path):
     with TickLog(path) as log:
         log.write(_record(0, read=True))
         log.write(_record(1, read=False))
+        log.write(_record(2, read=False, target_direction=np.array([0.6, 0.0, 0.8])))
     lines = path.read_text().splitlines()
     assert lines[0] == ("t_s,pan_cmd_rad,tilt_cmd_rad,pan_goal_ticks,tilt_goal_ticks,"
-                        "pan_present_ticks,tilt_present_ticks,pan_present_rad,tilt_present_rad")
-    assert lines[1] == "0.0,0.0,-0.0,2048,2048,2047,2049,-0.001,0.001"
-    assert lines[2] == "0.01,0.1,-0.05,2049,2047,,,,"
-    assert len(lines) == 3
+                        "pan_present_ticks,tilt_present_ticks,pan_present_rad,tilt_present_rad,"
+                        "target_dir_x,target_dir_y,target_dir_z")
+    assert lines[1] == "0.0,0.0,-0.0,2048,2048,2047,2049,-0.001,0.001,,,"
+    assert lines[2] == "0.01,0.1,-0.05,2049,2047,,,,,,,"
+    assert lines[3] == "0.02,0.2,-0.1,2050,2046,,,,,0.6,0.0,0.8"
+    assert len(lines) == 4
 
 
 def test_read_back_round_trips_exactly_with_nan_for_missing_reads(tmp_path):

@@ -37,6 +37,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from boresight.follower import JointLimits
+from boresight.moving import MovingTarget
 from boresight.planning import (
     MotionLimits,
     MoveLike,
@@ -45,6 +47,7 @@ from boresight.planning import (
     plan_move_under,
     tick_times_s,
 )
+from boresight.targets import Direction, pointing_error, solve_target
 from boresight.telemetry import TickLog, TickRecord
 from boresight.ticker import DEFAULT_SPIN_S, LoopStats, Ticker, TickerMark
 from boresight.tracking import ClippedMove, Tracker
@@ -99,8 +102,9 @@ class SettleResult:
         Planned time of the (last) move, s.
     duration_s : float
         From the first tick to settled (or the timeout), on the controller's clock, s.
-    target : numpy.ndarray, shape (3,), or None
-        The (last) target point, world frame, m.
+    target : numpy.ndarray, shape (3,), Direction or None
+        The (last) target point, world frame, m, or direction (a moving
+        target's where it ended).
     targets : int
         Targets taken (1 for a point aim, 0 for a joint move).
     stats : LoopStats
@@ -132,9 +136,12 @@ class SettleResult:
             "settled": self.settled,
             "planned_duration_s": self.planned_duration_s,
             "duration_s": self.duration_s,
-            "target_m": None if self.target is None else [float(v) for v in self.target],
+            "target_m": (None if self.target is None or isinstance(self.target, Direction)
+                         else [float(v) for v in self.target]),
             "targets": self.targets,
         }
+        if isinstance(self.target, Direction):
+            data["target_direction"] = [float(v) for v in self.target.vector]
         data.update(self.stats.as_dict())
         return data
 
@@ -185,6 +192,10 @@ class Controller:
         self._clock = clock
         self._lower_rad = np.array([pantilt.pan_limits[0], pantilt.tilt_limits[0]], dtype=float)
         self._upper_rad = np.array([pantilt.pan_limits[1], pantilt.tilt_limits[1]], dtype=float)
+        self._joint_limits = JointLimits(
+            self._lower_rad, self._upper_rad,
+            np.asarray(options.limits.joint_speed_rad_s, dtype=float),
+            np.asarray(options.limits.joint_accel_rad_s2, dtype=float))
         self._commanded_rad: np.ndarray | None = None
         self._goal_ticks: np.ndarray | None = None
         self._present = None
@@ -322,13 +333,16 @@ class Controller:
 
     def aim_at(self, target, *, profile: str | None = None, speed_rad_s: float | None = None,
                duration_s: float | None = None) -> SettleResult:
-        """Aim the boresight at ``target`` (world frame, m, shape (3,)) and wait until
-        settled.
+        """Aim the boresight at ``target`` (world frame, m, shape (3,), or a
+        :class:`~boresight.targets.Direction`) and wait until settled.
 
         The goal is the solution on the branch nearest the commanded angles.
         """
-        target = np.asarray(target, dtype=float)
-        goal_rad = self.pantilt.solve(target, near=self.commanded_rad)
+        if isinstance(target, Direction):
+            goal_rad = self.pantilt.solve_direction(target.vector, near=self.commanded_rad)
+        else:
+            target = np.asarray(target, dtype=float)
+            goal_rad = self.pantilt.solve(target, near=self.commanded_rad)
         return self.move_to(goal_rad, profile=profile, speed_rad_s=speed_rad_s,
                             duration_s=duration_s, target=target)
 
@@ -340,8 +354,10 @@ class Controller:
         ----------
         targets : iterable
             Polled once per tick, so it must not block: each item is a target
-            point (world frame, m, shape (3,)) or None for "nothing new this tick".
-            Wrap a blocking source (stdin, a socket) in
+            point (world frame, m, shape (3,)), a
+            :class:`~boresight.targets.Direction`, a
+            :class:`~boresight.moving.MovingTarget` or None for "nothing new this
+            tick". Wrap a blocking source (stdin, a socket) in
             :func:`~boresight.tracking.polled`.
         profile, speed_rad_s
             As for :meth:`plan_move`.
@@ -354,14 +370,18 @@ class Controller:
         blend from a fast state may overshoot a limit near the goal; the clipped
         joint waits at the limit), so no goal outside them is ever sent. When the
         stream ends, the move to the last target is finished and settled; the
-        result measures the pointing error against that target.
+        result measures the pointing error against that target. A moving target
+        is followed tick by tick (:class:`~boresight.moving.FollowMove`) until it
+        ends, each tick's record carrying its true direction.
         """
         mark = self._mark()
         started_at = self._clock()
 
         def plan_to(target, start_rad, start_velocity_rad_s) -> MoveLike:
-            goal_rad, _ = self.pantilt.solve(np.asarray(target, dtype=float), near=start_rad,
-                                             clamp=True)
+            if isinstance(target, MovingTarget):
+                return target.move_from(self.pantilt, self._joint_limits, self.ticker.rate_hz,
+                                        start_rad, start_velocity_rad_s)
+            goal_rad, _ = solve_target(self.pantilt, target, start_rad)
             move = self.plan_move(goal_rad, profile=profile, speed_rad_s=speed_rad_s,
                                   start_rad=start_rad,
                                   start_velocity_rad_s=start_velocity_rad_s)
@@ -371,12 +391,17 @@ class Controller:
         with Tracker(targets, plan_to, self.ticker.rate_hz, self.commanded_rad) as tracker:
 
             def step() -> bool:
-                self._tick(tracker.command(self.ticker.index))
+                tick = self.ticker.index
+                self._tick(tracker.command(tick),
+                           target_direction=tracker.target_direction_at(tick))
                 return not tracker.finished
 
             self._loop(step)
         planned_s = 0.0 if tracker.move is None else tracker.move.duration_s
-        return self._settle(tracker.target, planned_s, started_at, tracker.targets, mark)
+        last = tracker.target
+        if isinstance(last, MovingTarget):
+            last = tracker.move.end_target()
+        return self._settle(last, planned_s, started_at, tracker.targets, mark)
 
     # --- internals ---------------------------------------------------------------
 
@@ -403,8 +428,9 @@ class Controller:
             error_rad = _angle_between(self._boresight(present.position_rad),
                                        self._boresight(goal_rad))
         else:
-            target = np.asarray(target, dtype=float)
-            error_rad = float(self.pantilt.pointing_error(present.position_rad, target))
+            if not isinstance(target, Direction):
+                target = np.asarray(target, dtype=float)
+            error_rad = float(pointing_error(self.pantilt, present.position_rad, target))
         return SettleResult(
             goal_rad=goal_rad, goal_ticks=self._goal_ticks.copy(),
             present_rad=np.asarray(present.position_rad, dtype=float).copy(),
@@ -437,9 +463,11 @@ class Controller:
             self._goal_ticks = self.driver.write_goals(self.commanded_rad)
             self._writes += 1
 
-    def _tick(self, cmd_rad: np.ndarray | None = None, *, read: bool | None = None):
+    def _tick(self, cmd_rad: np.ndarray | None = None, *, read: bool | None = None,
+              target_direction: np.ndarray | None = None):
         """One tick's work: send ``cmd_rad`` (None: keep the standing goal), read
-        back if due (or as ``read`` says), log, call the hook.
+        back if due (or as ``read`` says), log (with a moving target's
+        ``target_direction`` at the tick), call the hook.
 
         Returns the read-back state, or None on a tick without a read.
         """
@@ -456,7 +484,7 @@ class Controller:
                 cmd_rad=self._commanded_rad, goal_ticks=self._goal_ticks,
                 present_ticks=None if present is None else present.position_ticks,
                 present_rad=None if present is None else present.position_rad,
-                wrote=cmd_rad is not None)
+                wrote=cmd_rad is not None, target_direction=target_direction)
             if self.log is not None:
                 self.log.write(record)
             if self.on_tick is not None:

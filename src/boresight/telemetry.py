@@ -10,6 +10,9 @@ One row per controller tick, with the columns of :data:`COLUMNS`:
     The Goal Position ticks standing on the servos at that tick.
 ``pan_present_ticks, tilt_present_ticks, pan_present_rad, tilt_present_rad``
     The read-back Present Position, empty on ticks without a read.
+``target_dir_x, target_dir_y, target_dir_z``
+    A moving target's true world direction (unit vector) at the tick's deadline,
+    empty without one.
 
 :class:`TickLog` writes them and is flushed and closed on every exit path: use
 it as a context manager (errors and Ctrl-C included). :func:`read_tick_log`
@@ -30,6 +33,7 @@ from boresight.errors import BoresightError
 
 COLUMNS = ("t_s", "pan_cmd_rad", "tilt_cmd_rad", "pan_goal_ticks", "tilt_goal_ticks",
            "pan_present_ticks", "tilt_present_ticks", "pan_present_rad", "tilt_present_rad")
+COLUMNS += ("target_dir_x", "target_dir_y", "target_dir_z")
 
 
 @dataclass(frozen=True)
@@ -50,6 +54,8 @@ class TickRecord:
         Read-back (pan, tilt), rad; None on a tick without a read.
     wrote : bool
         True if this tick sent a sync write (False while settling or dwelling).
+    target_direction : numpy.ndarray, shape (3,), or None
+        A moving target's true world direction at the tick's deadline.
     """
 
     t_s: float
@@ -58,6 +64,7 @@ class TickRecord:
     present_ticks: np.ndarray | None
     present_rad: np.ndarray | None
     wrote: bool
+    target_direction: np.ndarray | None = None
 
 
 class TickLog:
@@ -101,9 +108,11 @@ class TickLog:
         else:
             present = (int(record.present_ticks[0]), int(record.present_ticks[1]),
                        repr(float(record.present_rad[0])), repr(float(record.present_rad[1])))
+        target: tuple = (("", "", "") if record.target_direction is None
+                          else tuple(repr(float(v)) for v in record.target_direction))
         self._writer.writerow((repr(float(record.t_s)), repr(float(record.cmd_rad[0])),
                                repr(float(record.cmd_rad[1])), int(record.goal_ticks[0]),
-                               int(record.goal_ticks[1])) + present)
+                               int(record.goal_ticks[1])) + present + target)
         self.rows += 1
         self._pending += 1
         if self._pending >= self._flush_every:

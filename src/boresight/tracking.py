@@ -60,11 +60,12 @@ class Tracker:
     plan_to : callable (target, start_rad, start_velocity_rad_s) -> MoveLike
         The move onto ``target`` from the commanded (pan, tilt) ``start_rad``
         (2,) rad and joint velocity ``start_velocity_rad_s`` (2,) rad/s at the
-        takeover tick; it runs in the planning thread. Today a target is a point
-        and the move ends on it; a move may as well never end
-        (``duration_s = inf``), so a target that is a function of time (an
-        angle and a velocity to feed forward, sampled every tick) is a
-        ``plan_to`` that returns the move blending onto it.
+        takeover tick; it runs in the planning thread. A point's move ends on
+        it; a move may as well never end (``duration_s = inf``, until it says
+        otherwise), so a target that is a function of time is a ``plan_to``
+        that returns a move sampling it every tick
+        (:class:`~boresight.moving.FollowMove`). A move with a
+        ``target_direction(t_s)`` gives :meth:`target_direction_at`.
     rate_hz : float
         The loop's tick rate, Hz.
     start_rad : array_like, shape (2,)
@@ -115,6 +116,14 @@ class Tracker:
         t_s = (tick - self._origin) / self.rate_hz
         return (np.asarray(self.move.sample(t_s), dtype=float),
                 np.asarray(self.move.velocity(t_s), dtype=float))
+
+    def target_direction_at(self, tick: int) -> np.ndarray | None:
+        """The true world direction (3,) of a moving target at tick ``tick``'s deadline,
+        or None (no move yet, or a move without one)."""
+        direction_of = getattr(self.move, "target_direction", None)
+        if direction_of is None or tick < self._origin:
+            return None
+        return direction_of((tick - self._origin) / self.rate_hz)
 
     def command(self, tick: int) -> np.ndarray | None:
         """The (pan, tilt) to send at tick ``tick`` (the sample due one tick later), rad,
