@@ -30,7 +30,7 @@ import numpy as np
 
 from boresight.errors import ConfigError, GeometryError
 from boresight.follower import JointLimits, follow
-from boresight.sky import SkyTarget, skyfield_time, utc_s_from_datetime
+from boresight.sky import SampledTarget, SkyTarget, skyfield_time, utc_s_from_datetime
 
 TWO_PI = 2.0 * math.pi
 #: Spacing of the exact samples of a pass's directions, s (a :class:`~boresight.sky.SampledTarget`).
@@ -234,12 +234,12 @@ def follow_span(target: SkyTarget, start_utc_s: float, end_utc_s: float, solve: 
                 max_speed_rad_s: tuple[float, float] | None = None,
                 max_accel_rad_s2: tuple[float, float] | None = None, time_scale: float = 1.0,
                 step_s: float = 0.1, tolerance_rad: float = DEFAULT_TOLERANCE_RAD,
-                sampler_step_s: float = SAMPLER_STEP_S) -> PassFollow:
+                sampled: SampledTarget | None = None) -> PassFollow:
     """:func:`follow_pass` for any target from ``start_utc_s`` to ``end_utc_s`` (POSIX UTC s).
 
-    ``sampler_step_s`` spaces the exact evaluations of the target (a
-    :class:`~boresight.sky.SampledTarget`), s; the other parameters are
-    :func:`follow_pass`'s.
+    ``sampled`` is the target's :class:`~boresight.sky.SampledTarget` over the
+    span (default: exact every :data:`SAMPLER_STEP_S`); the other parameters
+    are :func:`follow_pass`'s.
     """
     if not (time_scale > 0.0 and step_s > 0.0 and tolerance_rad > 0.0):
         raise GeometryError(f"follow_pass needs time_scale, step_s and tolerance_rad > 0, got "
@@ -251,8 +251,9 @@ def follow_span(target: SkyTarget, start_utc_s: float, end_utc_s: float, solve: 
     count = max(2, int(math.ceil(duration_s / step_s)) + 1)
     times = np.linspace(start_utc_s, end_utc_s, count)
     step = times[1] - times[0]
-    # Exact every 2 s, Hermite between: 1.5e-6 deg on the ISS's zenith pass, and cheap.
-    sampled = target.sampled(start_utc_s, duration_s, step_s=min(sampler_step_s, duration_s))
+    if sampled is None:
+        # Exact every 2 s, Hermite between: 1.5e-6 deg on the ISS's zenith pass, and cheap.
+        sampled = target.sampled(start_utc_s, duration_s, step_s=min(SAMPLER_STEP_S, duration_s))
     direction = np.array([sampled(t)[0] for t in times])
     normal = _normal_branch(np.asarray(solve(direction), dtype=float))
     flipped = np.column_stack((normal[:, 0] + math.pi, math.pi - normal[:, 1]))

@@ -9,6 +9,7 @@ A new front end calls :func:`open_unit`; a new transport is one entry in
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -18,6 +19,7 @@ from boresight.controller import Controller, ControllerOptions
 from boresight.errors import ConfigError
 from boresight.kinematics import PanTilt
 from boresight.planning import MotionLimits, MoveOptions
+from boresight.targets import Site
 from boresight.telemetry import TickLog
 
 #: Allowance past a reply's wire time on a virtual bus the root spawned, ms: a servo
@@ -39,6 +41,16 @@ def pantilt_from_settings(settings: config.Settings) -> PanTilt:
         pan_limits=settings.pan.limits_rad,
         tilt_limits=settings.tilt.limits_rad,
     )
+
+
+def site_from_settings(settings: config.Settings) -> Site:
+    """The :class:`~boresight.targets.Site` of ``[site]`` (heading; position if given)."""
+    site = settings.site
+    located = site.latitude_rad is not None
+    return Site(heading_rad=site.heading_rad,
+                latitude_deg=math.degrees(site.latitude_rad) if located else None,
+                longitude_deg=math.degrees(site.longitude_rad) if located else None,
+                altitude_m=site.altitude_m)
 
 
 # -- transports: a port name -> the serial port the driver opens -----------------------------

@@ -8,6 +8,11 @@ finishes the move to the last target. Each prints the goal, the
 read-back angles, the residual pointing error, the move time and the loop
 statistics (one JSON object with ``--json``) and exits 1 if the unit did not
 settle within the configured timeout.
+
+Real-world targets (:mod:`boresight.commands.targeting`): ``aim --azel`` and
+``aim --geo``; ``track`` lines with ``az_deg, el_deg`` or ``lat_deg, lon_deg,
+alt_m``; ``track --sky BODY`` or ``--tle F --sat S`` follows the sky
+(:mod:`boresight.following`), from ``--start`` at ``--time-scale``.
 """
 
 from __future__ import annotations
@@ -28,14 +33,21 @@ from boresight.commands import (
     finite_float,
     load_settings,
     report_not_settled,
+    targeting,
     unit_options,
 )
 from boresight.config import PROFILES
 from boresight.controller import Controller, SettleResult
 from boresight.errors import BoresightError, ConfigError, UsageError
 from boresight.kinematics import PanTilt
+from boresight.targets import Direction, Site, target_from_fields
 from boresight.tracking import polled
-from boresight.unit import open_unit, pantilt_from_settings
+from boresight.unit import (
+    motion_limits_from_settings,
+    open_unit,
+    pantilt_from_settings,
+    site_from_settings,
+)
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
@@ -62,6 +74,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                      help="aim at joint angles instead: tilt, deg (default: keep)")
     aim.add_argument("--duration", type=finite_float, metavar="S",
                      help="move in this many seconds instead of at the speed limit")
+    targeting.add_point_options(aim)
     aim.set_defaults(func=run_aim)
 
     home = subparsers.add_parser("home", parents=[common, unit, shape],
@@ -74,6 +87,14 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     track.add_argument("--udp", metavar="[HOST:]PORT",
                        help="read the target lines from UDP datagrams instead (default host "
                             "127.0.0.1); an empty datagram ends the stream")
+    targeting.add_sky_options(track)
+    track.add_argument("--start", type=targeting.iso_time, metavar="ISO8601",
+                       help="follow the sky from this time (default: now, live)")
+    track.add_argument("--time-scale", type=finite_float, metavar="K",
+                       help="run the sky K times faster than real time (default 1)")
+    track.add_argument("--duration", type=finite_float, metavar="S",
+                       help="follow the sky for S s of its time (default: a satellite's "
+                            "pass to its set, a body until Ctrl-C)")
     track.set_defaults(func=run_track)
 
 
@@ -81,13 +102,20 @@ def run_aim(args: argparse.Namespace) -> int:
     """``boresight aim``."""
     point = [args.x, args.y, args.z]
     joint_aim = args.pan is not None or args.tilt is not None
+    named = args.azel is not None or args.geo is not None
+    if named:
+        targeting.check_target(args, point)
+        if joint_aim:
+            raise _usage("aim: give either a target or --pan/--tilt, not both")
     if joint_aim and any(v is not None for v in point):
         raise _usage("aim: give either X Y Z or --pan/--tilt, not both")
-    if not joint_aim and any(v is None for v in point):
-        raise _usage("aim: needs a target X Y Z (m) or --pan/--tilt DEG")
+    if not (joint_aim or named) and any(v is None for v in point):
+        raise _usage("aim: needs a target X Y Z (m), --azel or --geo, or --pan/--tilt DEG")
     if args.duration is not None and args.duration <= 0:
         raise _usage(f"aim: --duration must be > 0 s, got {args.duration:g}")
     _check_speed(args)
+    settings = load_settings(args)
+    fixed = targeting.fixed_target(args, settings)
 
     def aim(controller: Controller) -> SettleResult:
         options = {"profile": args.profile, "speed_rad_s": _speed_rad_s(args),
@@ -98,10 +126,12 @@ def run_aim(args: argparse.Namespace) -> int:
                 if value is not None:
                     goal_rad[axis] = math.radians(value)
             return controller.move_to(goal_rad, **options)
+        if fixed is not None:
+            return controller.aim_at(fixed.target, **options)
         target = _to_world(controller.pantilt, args.frame, np.array(point, dtype=float))
         return controller.aim_at(target, **options)
 
-    return _with_controller(args, aim)
+    return _with_controller(args, aim, settings, fixed)
 
 
 def run_home(args: argparse.Namespace) -> int:
@@ -113,8 +143,16 @@ def run_home(args: argparse.Namespace) -> int:
 
 def run_track(args: argparse.Namespace) -> int:
     """``boresight track``: targets from stdin until EOF, or from UDP datagrams until
-    an empty one."""
+    an empty one; or the sky."""
     _check_speed(args)
+    if targeting.check_sky_options(args):
+        return _track_sky(args)
+    for option, value in (("--start", args.start), ("--time-scale", args.time_scale),
+                          ("--duration", args.duration)):
+        if value is not None:
+            raise _usage(f"track: {option} is for the sky (--sky or --tle/--sat)")
+    settings = load_settings(args)
+    site = site_from_settings(settings)
     with contextlib.ExitStack() as stack:
         if args.udp is None:
             lines, source = sys.stdin, "stdin"
@@ -124,11 +162,43 @@ def run_track(args: argparse.Namespace) -> int:
 
         def track(controller: Controller) -> SettleResult:
             points = (_to_world(controller.pantilt, args.frame, point)
-                      for point in targets_from_lines(lines, source=source))
+                      for point in targets_from_lines(lines, source=source, site=site))
             return controller.track(polled(points), profile=args.profile,
                                     speed_rad_s=_speed_rad_s(args))
 
-        return _with_controller(args, track)
+        return _with_controller(args, track, settings)
+
+
+def _track_sky(args: argparse.Namespace) -> int:
+    """``boresight track --sky`` / ``--tle --sat``: follow it, checked before it moves."""
+    if args.udp is not None:
+        raise _usage("track: --udp reads target lines; the sky needs none")
+    for option, value in (("--time-scale", args.time_scale), ("--duration", args.duration)):
+        if value is not None and value <= 0:
+            raise _usage(f"track: {option} must be > 0, got {value:g}")
+    from boresight import following  # the sky extra: only when asked for
+
+    settings = load_settings(args)
+    pantilt = pantilt_from_settings(settings)
+    site = site_from_settings(settings)
+    plan = following.plan_sky_follow(
+        targeting.sky_target(args, site), site, pantilt, motion_limits_from_settings(settings),
+        start_utc_s=args.start, time_scale=args.time_scale or 1.0, duration_s=args.duration)
+    for start, end in plan.follow.gaps:
+        print(f"boresight track: note: off target for {end - start:.1f} s from "
+              f"{targeting.iso(start)} (out of the joints' reach or speed)", file=sys.stderr)
+    end = "ever" if math.isinf(plan.end_utc_s) else targeting.iso(plan.end_utc_s)
+    scale = args.time_scale or 1.0
+    followed = targeting.FixedTarget(None, {
+        "name": plan.sky.name, "begin_utc": targeting.iso(plan.begin_utc_s),
+        "end_utc": None if math.isinf(plan.end_utc_s) else targeting.iso(plan.end_utc_s),
+        "time_scale": scale, "branch": plan.follow.branch, "gap_s": plan.follow.gap_s,
+        "max_time_scale": plan.follow.max_time_scale},
+        [f"followed {plan.sky.name} from {targeting.iso(plan.begin_utc_s)} to {end} at time "
+         f"scale {scale:g} ({plan.follow.branch} branch"
+         + (f", {plan.follow.gap_s:.1f} s off target)" if plan.follow.gaps else ")")])
+    return _with_controller(args, lambda controller: following.follow_sky(controller, plan),
+                            settings, followed)
 
 
 def bind_udp(spec: str) -> socket.socket:
@@ -167,9 +237,11 @@ def udp_lines(sock: socket.socket) -> Iterator[str]:
         yield from data.decode("utf-8", errors="replace").splitlines()
 
 
-def targets_from_lines(lines: Iterable[str], source: str = "input") -> Iterator[np.ndarray]:
-    """Target points from text lines: ``x y z`` (spaces or commas) or JSON
-    (``[x, y, z]`` or ``{"x": .., "y": .., "z": ..}``), m.
+def targets_from_lines(lines: Iterable[str], source: str = "input",
+                       site: Site | None = None) -> Iterator[np.ndarray | Direction]:
+    """Targets from text lines: ``x y z`` (spaces or commas) or JSON
+    (``[x, y, z]`` or ``{"x": .., "y": .., "z": ..}``), m; with a ``site`` also
+    ``{"az_deg": .., "el_deg": ..}`` and ``{"lat_deg": .., "lon_deg": .., "alt_m": ..}``.
 
     Blank lines and ``#`` comments are skipped; a malformed line is reported on
     stderr (naming ``source`` and the line number) and skipped, so one bad line
@@ -177,30 +249,35 @@ def targets_from_lines(lines: Iterable[str], source: str = "input") -> Iterator[
 
     Yields
     ------
-    numpy.ndarray, shape (3,)
+    numpy.ndarray, shape (3,), or Direction
     """
     for number, line in enumerate(lines, start=1):
         text = line.strip()
         if not text or text.startswith("#"):
             continue
         try:
-            yield parse_target(text)
+            yield parse_target(text, site)
         except ConfigError as error:
             print(f"boresight track: {source} line {number}: ignored: {error}",
                   file=sys.stderr, flush=True)
 
 
-def parse_target(text: str) -> np.ndarray:
-    """One target point from ``x y z``, ``x,y,z``, ``[x, y, z]`` or ``{"x":..}``, m.
+def parse_target(text: str, site: Site | None = None) -> np.ndarray | Direction:
+    """One target point from ``x y z``, ``x,y,z``, ``[x, y, z]`` or ``{"x":..}``, m; with
+    a ``site`` also a direction ``{"az_deg":.., "el_deg":..}`` or a point ``{"lat_deg":..,
+    "lon_deg":.., "alt_m":..}`` (:func:`boresight.targets.target_from_fields`).
 
     Raises
     ------
     ConfigError
-        Not three finite numbers (the message quotes the text).
+        Not three finite numbers, nor a direction or geodetic point (the message
+        quotes the text).
     """
     try:
         if text[0] in "[{":
             data = json.loads(text)
+            if site is not None and isinstance(data, dict) and not set("xyz") & set(data):
+                return target_from_fields(data, site)
             values = [data[k] for k in "xyz"] if isinstance(data, dict) else list(data)
         else:
             values = text.replace(",", " ").split()
@@ -212,13 +289,19 @@ def parse_target(text: str) -> np.ndarray:
     return point
 
 
-def _with_controller(args: argparse.Namespace, job) -> int:
-    """Open the log and the driver, run ``job(controller)``, print the result."""
-    settings = load_settings(args)
+def _with_controller(args: argparse.Namespace, job, settings=None,
+                     named: targeting.FixedTarget | None = None) -> int:
+    """Open the log and the driver, run ``job(controller)``, print the result (and what
+    ``named`` says of the target)."""
+    settings = load_settings(args) if settings is None else settings
     with open_unit(settings, pantilt_from_settings(settings), args.port,
                    args.log) as controller:
         result = job(controller)
-    emit(args, result.as_dict(), result_text(result))
+    data, text = result.as_dict(), result_text(result)
+    if named is not None:
+        data.update(named.data)
+        text = "\n".join([*named.lines, text])
+    emit(args, data, text)
     return 0 if result.settled else report_not_settled(args, settings)
 
 
@@ -227,7 +310,10 @@ def result_text(result: SettleResult) -> str:
     goal_deg = np.degrees(result.goal_rad)
     present_deg = np.degrees(result.present_rad)
     lines = []
-    if result.target is not None:
+    if isinstance(result.target, Direction):
+        lines.append(f"target   direction ({', '.join(f'{v:.6f}' for v in result.target.vector)})"
+                     + (f", last of {result.targets}" if result.targets > 1 else ""))
+    elif result.target is not None:
         lines.append(f"target   ({', '.join(f'{v:g}' for v in result.target)}) m"
                      + (f", last of {result.targets}" if result.targets > 1 else ""))
     lines += [
@@ -243,8 +329,8 @@ def result_text(result: SettleResult) -> str:
     return "\n".join(lines)
 
 
-def _to_world(pantilt: PanTilt, frame: str, point: np.ndarray) -> np.ndarray:
-    if frame == "world":
+def _to_world(pantilt: PanTilt, frame: str, point):
+    if frame == "world" or isinstance(point, Direction):  # az/el is the site's, not the mount's
         return point
     return geometry.apply_transform(pantilt.world_from_mount, point)
 
