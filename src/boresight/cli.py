@@ -27,7 +27,7 @@ from boresight import __version__
 from boresight.errors import BoresightError, UsageError
 
 #: The modules under boresight.commands, in the order their verbs appear in --help.
-VERB_MODULES = ("solve", "aim", "run", "servos", "sim", "rotctld")
+VERB_MODULES = ("solve", "aim", "run", "passes", "servos", "sim", "rotctld")
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2

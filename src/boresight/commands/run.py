@@ -13,7 +13,12 @@ from boresight import plot
 from boresight.commands import emit, load_settings, report_not_settled, unit_options
 from boresight.errors import UsageError
 from boresight.script import planner, runner, schema
-from boresight.unit import motion_limits_from_settings, open_unit, pantilt_from_settings
+from boresight.unit import (
+    motion_limits_from_settings,
+    open_unit,
+    pantilt_from_settings,
+    site_from_settings,
+)
 
 #: Show progress on a terminal only for runs planned longer than this, s.
 PROGRESS_AFTER_S = 2.0
@@ -111,7 +116,8 @@ def run(args: argparse.Namespace) -> int:
 def _timeline(settings, steps: schema.Script, pantilt, start_rad=(0.0, 0.0)):
     """The script planned under the config's limits at its tick rate."""
     return planner.plan_timeline(steps, motion_limits_from_settings(settings), pantilt,
-                                 settings.controller.rate_hz, start_rad)
+                                 settings.controller.rate_hz, start_rad,
+                                 site_from_settings(settings))
 
 
 def _run_on_unit(args, settings, steps: schema.Script, pantilt, log_path: str | None):

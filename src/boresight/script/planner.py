@@ -34,12 +34,15 @@ from boresight.planning import (
 from boresight.script.schema import (
     DwellStep,
     LookAtStep,
+    LookAzelStep,
+    LookGeoStep,
     PanTiltStep,
     PathStep,
     RepeatStep,
     Script,
     Step,
 )
+from boresight.targets import Site
 from boresight.trajectory import trapezoid
 
 # Sampled joint speeds and accelerations may exceed a limit by this relative
@@ -156,8 +159,8 @@ class Segment:
         The step in the file, with the pass of each enclosing repeat
         (``steps[2].steps[0] (pass 2/3)``).
     kind : str
-        ``"look_at"``, ``"pan_tilt"``, ``"dwell"``, ``"approach"`` (the move to
-        a path's start) or ``"path"``.
+        ``"look_at"``, ``"look_azel"``, ``"look_geo"``, ``"pan_tilt"``,
+        ``"dwell"``, ``"approach"`` (the move to a path's start) or ``"path"``.
     motion : trajectory.Move, Standstill or SampledPath
         What the controller streams; ``motion.goal_rad`` is where it ends.
     start_s : float
@@ -165,9 +168,12 @@ class Segment:
     settle : bool
         Wait until the servos reach ``motion.goal_rad`` before the next segment.
     targets_m : ndarray, shape (3,) or (N + 1, 3), or None
-        The world target of a ``look_at`` move, or of every sample of a path.
+        The world target of a ``look_at`` or ``look_geo`` move, or of every sample
+        of a path.
     directions : ndarray, shape (N + 1, 3), or None
         The look direction of every sample of a rail path.
+    what : str
+        What a real-world step looks at, in words (``look_azel``, ``look_geo``).
     """
 
     step: int
@@ -178,6 +184,7 @@ class Segment:
     settle: bool
     targets_m: np.ndarray | None = None
     directions: np.ndarray | None = None
+    what: str = ""
 
     @property
     def end_s(self) -> float:
@@ -186,6 +193,8 @@ class Segment:
 
     def describe(self) -> str:
         """What the segment does, in a few words."""
+        if self.what:
+            return self.what
         if self.kind == "look_at":
             return "look at ({:g}, {:g}, {:g}) m".format(*self.targets_m)
         if self.kind == "path" and self.directions is not None:
@@ -258,7 +267,7 @@ class Timeline:
 
 
 def plan_timeline(script: Script, limits: MotionLimits, pantilt: PanTilt, rate_hz: float,
-                  start_rad=(0.0, 0.0)) -> Timeline:
+                  start_rad=(0.0, 0.0), site: Site | None = None) -> Timeline:
     """Plan every step of ``script`` from ``start_rad``, checking all of it first.
 
     Parameters
@@ -272,6 +281,9 @@ def plan_timeline(script: Script, limits: MotionLimits, pantilt: PanTilt, rate_h
         The loop's tick rate, Hz: paths are sampled and moves checked at it.
     start_rad : array_like, shape (2,)
         Where the unit points now, (pan, tilt) rad.
+    site : Site or None
+        The site ``look_azel_deg`` and ``look_geo`` steps look from (default: heading
+        0, no position).
 
     Returns
     -------
@@ -283,7 +295,8 @@ def plan_timeline(script: Script, limits: MotionLimits, pantilt: PanTilt, rate_h
         The first step that cannot be done, its message naming the file, the
         step and the key.
     """
-    planner = _Planner(script, limits, pantilt, rate_hz, np.asarray(start_rad, dtype=float))
+    planner = _Planner(script, limits, pantilt, rate_hz, np.asarray(start_rad, dtype=float),
+                       Site() if site is None else site)
     planner.add_steps(script.steps, "")
     return Timeline(script, planner.start_rad, rate_hz, tuple(planner.segments), planner.step)
 
@@ -302,8 +315,9 @@ class _Planner:
     """Walks the steps, carrying the previous goal, and collects segments."""
 
     def __init__(self, script: Script, limits: MotionLimits, pantilt: PanTilt, rate_hz: float,
-                 start_rad: np.ndarray):
+                 start_rad: np.ndarray, site: Site):
         self.script = script
+        self.site = site
         self.limits = limits
         self.pantilt = pantilt
         self.start_rad = start_rad
@@ -360,6 +374,19 @@ class _Planner:
             with self.at(step, "look_at"):
                 goal_rad = self.pantilt.solve(target_m, near=self.goal_rad)
             self.add(label, "look_at", self.move(step, goal_rad), True, targets_m=target_m)
+        elif isinstance(step, LookAzelStep):
+            az_deg, el_deg = np.degrees(step.azel_rad)
+            with self.at(step, "look_azel_deg"):
+                direction = self.site.direction_from_azel(*step.azel_rad)
+                goal_rad = self.pantilt.solve_direction(direction.vector, near=self.goal_rad)
+            self.add(label, "look_azel", self.move(step, goal_rad), True,
+                     what=f"look at az {az_deg:g} deg, el {el_deg:g} deg")
+        elif isinstance(step, LookGeoStep):
+            with self.at(step, "look_geo"):
+                target_m = self.site.point_from_geodetic(*step.geodetic)
+                goal_rad = self.pantilt.solve(target_m, near=self.goal_rad)
+            self.add(label, "look_geo", self.move(step, goal_rad), True, targets_m=target_m,
+                     what="look at lat {:g} deg, lon {:g} deg, alt {:g} m".format(*step.geodetic))
         elif isinstance(step, PanTiltStep):
             goal_rad = np.array(step.angles_rad)
             with self.at(step, "pan_tilt_deg"):
@@ -461,8 +488,8 @@ class _Planner:
 
 def _key_of(step: Step) -> str:
     """The key that makes ``step`` what it is, for messages."""
-    return {LookAtStep: "look_at", PanTiltStep: "pan_tilt_deg", DwellStep: "dwell_s",
-            PathStep: "path"}[type(step)]
+    return {LookAtStep: "look_at", LookAzelStep: "look_azel_deg", LookGeoStep: "look_geo",
+            PanTiltStep: "pan_tilt_deg", DwellStep: "dwell_s", PathStep: "path"}[type(step)]
 
 
 def plural(number: int, noun: str) -> str:

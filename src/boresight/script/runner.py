@@ -32,8 +32,8 @@ class RunResult:
         (settling included).
     max_pointing_error_rad : float
         The largest residual pointing error measured once a move settled
-        (``look_at`` moves against their target, joint moves and path
-        approaches against the goal's boresight), rad.
+        (``look_at`` and ``look_geo`` moves against their target, joint moves,
+        ``look_azel`` moves and path approaches against the goal's boresight), rad.
     max_tracking_error_rad : float
         The largest pointing error on a read-back tick while tracking a path
         (against that tick's target or rail direction), rad; 0 without paths.
@@ -171,7 +171,8 @@ def execute(timeline: Timeline, controller, progress=None) -> RunResult:
             controller.follow(segment.motion)
             watch.finish()
             if segment.settle:
-                result = controller.settle(segment.targets_m if segment.kind == "look_at"
+                result = controller.settle(segment.targets_m if segment.kind in ("look_at",
+                                                                                 "look_geo")
                                            else None)
                 settle_errors_rad.append(result.pointing_error_rad)
                 settled = settled and result.settled

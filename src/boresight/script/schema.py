@@ -30,7 +30,8 @@ else:  # pragma: no cover - exercised on 3.10 only
     import tomli as tomllib
 
 #: The keys that make a step, one per step.
-STEP_KINDS = ("look_at", "pan_tilt_deg", "dwell_s", "path", "repeat")
+STEP_KINDS = ("look_at", "look_azel_deg", "look_geo", "pan_tilt_deg", "dwell_s", "path",
+              "repeat")
 CURVES = ("circle", "line", "polyline")
 PATH_MODES = ("look_at", "rail")
 RAIL_KEYS = ("frames", "look_in_frame")
@@ -55,6 +56,40 @@ class LookAtStep:
 
     where: str
     target_m: tuple[float, float, float]
+    move: MoveOptions
+
+
+@dataclass(frozen=True)
+class LookAzelStep:
+    """Point the boresight along an azimuth/elevation (the site's frame).
+
+    Attributes
+    ----------
+    where : str
+    azel_rad : tuple of 2 float
+        (azimuth clockwise from north, elevation in [-pi/2, pi/2]), rad.
+    move : MoveOptions
+    """
+
+    where: str
+    azel_rad: tuple[float, float]
+    move: MoveOptions
+
+
+@dataclass(frozen=True)
+class LookGeoStep:
+    """Point the boresight at a WGS84 position (parallax counts).
+
+    Attributes
+    ----------
+    where : str
+    geodetic : tuple of 3 float
+        (latitude deg in [-90, 90], longitude deg, ellipsoid height m).
+    move : MoveOptions
+    """
+
+    where: str
+    geodetic: tuple[float, float, float]
     move: MoveOptions
 
 
@@ -140,7 +175,7 @@ class RepeatStep:
     steps: tuple[Step, ...]
 
 
-Step = LookAtStep | PanTiltStep | DwellStep | PathStep | RepeatStep
+Step = LookAtStep | LookAzelStep | LookGeoStep | PanTiltStep | DwellStep | PathStep | RepeatStep
 
 
 @dataclass(frozen=True)
@@ -221,6 +256,17 @@ def _step(t: Table, base_dir: Path) -> Step:
     kind = kinds[0]
     if kind == "look_at":
         step: Step = LookAtStep(t.key, t.vector("look_at", 3), _move_options(t))
+    elif kind == "look_azel_deg":
+        az_deg, el_deg = t.vector("look_azel_deg", 2)
+        if not -90.0 <= el_deg <= 90.0:
+            raise t.error("look_azel_deg", f"elevation must be in [-90, 90] deg, got {el_deg:g}")
+        step = LookAzelStep(t.key, (math.radians(az_deg), math.radians(el_deg)),
+                            _move_options(t))
+    elif kind == "look_geo":
+        geodetic = t.vector("look_geo", 3)
+        if not -90.0 <= geodetic[0] <= 90.0:
+            raise t.error("look_geo", f"latitude must be in [-90, 90] deg, got {geodetic[0]:g}")
+        step = LookGeoStep(t.key, geodetic, _move_options(t))
     elif kind == "pan_tilt_deg":
         pan_deg, tilt_deg = t.vector("pan_tilt_deg", 2)
         step = PanTiltStep(t.key, (math.radians(pan_deg), math.radians(tilt_deg)),
