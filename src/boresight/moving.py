@@ -227,9 +227,9 @@ class FollowMove:
         if tick < self._first:
             raise GeometryError(f"FollowMove: tick {tick} is older than the {_KEPT_TICKS} "
                                 "kept")
-        while self._newest < tick:
+        while self._newest < tick and self._rest_tick is None:
             self._step()
-        index = tick - self._first
+        index = min(tick, self._newest) - self._first
         return self._positions[index], self._velocities[index], self._directions[index]
 
     def _step(self) -> None:
@@ -247,7 +247,8 @@ class FollowMove:
         self._positions.append(position)
         self._velocities.append(velocity)
         self._directions.append(direction)
-        if (utc_s >= self.target.end_utc_s and np.all(np.abs(velocity) <= _REST_RAD_S)
+        if (utc_s >= self.target.end_utc_s and self._rest_tick is None
+                and np.all(np.abs(velocity) <= _REST_RAD_S)
                 and np.all(np.abs(position - inside) <= _REST_RAD)):
             self._rest_tick = tick
         if len(self._positions) > 2 * _KEPT_TICKS:

@@ -1,0 +1,133 @@
+"""Benchmark of following a satellite pass faster than real time (issue 11).
+
+On the packaged unit (two XL430-W250 at 1 Mbps, ``realistic`` wire timing, the
+virtual bus through the real driver, SDK and pty) at a site where the ISS of
+``tests/data/iss.tle`` passes 60.2 deg high (40.8939 N, 82.8917 W, world +x
+south, so the pass from 224 deg through 140 deg to 57 deg azimuth stays within
+the pan's +-170 deg), ``boresight track --tle --sat --start --time-scale 10``
+follows the pass as the command does (moves to the rise, then follows it tick
+by tick). From the tick log it measures, on every read-back tick while
+following, the angle between the read-back pointing (forward kinematics of the
+present ticks) and the target's true direction at that tick (the log's
+``target_dir_*`` columns): RMS, p99 and max, against the issue's targets
+(RMS <= 0.05 deg, max <= 0.2 deg). Beside it, the commanded samples against the
+direction at the tick they are due (one tick after they are sent), which
+leaves out the servos' ticks and the bus.
+
+Usage: ``python tools/bench_pass.py [--time-scale K] [--port P] [--json]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from boresight import config, following
+from boresight.telemetry import read_tick_log
+from boresight.unit import (
+    motion_limits_from_settings,
+    open_unit,
+    pantilt_from_settings,
+    site_from_settings,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+TLE = ROOT / "tests" / "data" / "iss.tle"
+SITE = {"latitude_deg": 40.8939, "longitude_deg": -82.8917, "altitude_m": 0.0,
+        "heading_deg": 180.0}
+START = datetime.datetime(2014, 1, 23, 6, 0, tzinfo=datetime.timezone.utc).timestamp()
+TARGET_RMS_DEG, TARGET_MAX_DEG = 0.05, 0.2
+
+
+def bench_settings() -> config.Settings:
+    """The packaged unit at the bench's site, with realistic bus timing."""
+    data = config.tomllib.loads((Path(config.__file__).parent / "data" / "pantilt.toml")
+                                .read_text())
+    data["site"] = dict(SITE)
+    data["sim"]["timing"] = "realistic"
+    return config.from_dict(data, "bench_pass")
+
+
+def angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles between unit vectors (n, 3), deg."""
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, -1)))
+
+
+def figures(errors_deg: np.ndarray) -> dict[str, float]:
+    return {"rms_deg": float(np.sqrt(np.mean(errors_deg ** 2))),
+            "p99_deg": float(np.percentile(errors_deg, 99.0)),
+            "max_deg": float(errors_deg.max()), "samples": int(errors_deg.size)}
+
+
+def run(time_scale: float, port: str | None) -> dict:
+    """Follow the pass and measure the error, deg."""
+    settings = bench_settings()
+    pantilt = pantilt_from_settings(settings)
+    site = site_from_settings(settings)
+    plan = following.plan_sky_follow(site.satellite(TLE, "25544"), site, pantilt,
+                                     motion_limits_from_settings(settings), start_utc_s=START,
+                                     time_scale=time_scale)
+    with tempfile.TemporaryDirectory(prefix="bench_pass-") as folder:
+        log_path = os.path.join(folder, "pass.csv")
+        with open_unit(settings, pantilt, port, log_path) as controller:
+            result = following.follow_sky(controller, plan)
+        log = read_tick_log(log_path)
+    truth = np.stack([log[f"target_dir_{axis}"] for axis in "xyz"], axis=-1)
+    following_rows = ~np.isnan(truth[:, 0])
+    read = following_rows & ~np.isnan(log["pan_present_rad"])
+    present = pantilt.forward(log["pan_present_rad"][read], log["tilt_present_rad"][read])
+    measured = angles_deg(present[:, :3, 0], truth[read])
+    # A sample is due one tick after it is sent: against the next row's truth.
+    due = following_rows[:-1] & following_rows[1:]
+    commanded = pantilt.forward(log["pan_cmd_rad"][:-1][due], log["tilt_cmd_rad"][:-1][due])
+    return {
+        "time_scale": time_scale, "port": port or settings.bus.port,
+        "pass_max_el_deg": math.degrees(plan.pass_.max_el_rad),
+        "pass_s": plan.end_utc_s - plan.begin_utc_s, "branch": plan.follow.branch,
+        "peak_rate_deg_s": [math.degrees(v) for v in plan.follow.peak_rate_rad_s],
+        "max_time_scale": plan.follow.max_time_scale,
+        "sampler_error_deg": math.degrees(plan.target.direction_at.sampled.max_error_rad),
+        "measured": figures(measured),
+        "commanded": figures(angles_deg(commanded[:, :3, 0], truth[1:][due])),
+        "overruns": result.stats.overruns, "skipped_ticks": result.stats.skipped_ticks,
+        "jitter_p99_ms": result.stats.jitter_p99_s * 1e3,
+        "load_average": os.getloadavg()[0],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--time-scale", type=float, default=10.0, help="default 10")
+    parser.add_argument("--port", help="default bus.port (sim: the pty bus)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    r = run(args.time_scale, args.port)
+    if args.json:
+        print(json.dumps(r))
+        return
+    m, c = r["measured"], r["commanded"]
+    met = m["rms_deg"] <= TARGET_RMS_DEG and m["max_deg"] <= TARGET_MAX_DEG
+    print(f"ISS pass {r['pass_max_el_deg']:.1f} deg high, {r['pass_s']:.0f} s at time scale "
+          f"{r['time_scale']:g} ({r['pass_s'] / r['time_scale']:.1f} s; fits up to "
+          f"{r['max_time_scale']:.0f}), {r['branch']} branch, peak pan "
+          f"{r['peak_rate_deg_s'][0]:.1f} deg/s, tilt {r['peak_rate_deg_s'][1]:.1f} deg/s, on "
+          f"{r['port']}, load average {r['load_average']:.2f}")
+    print(f"read-back vs true direction: RMS {m['rms_deg']:.4f} deg, p99 {m['p99_deg']:.4f} "
+          f"deg, max {m['max_deg']:.4f} deg over {m['samples']} ticks "
+          f"(targets RMS <= {TARGET_RMS_DEG}, max <= {TARGET_MAX_DEG}: "
+          f"{'met' if met else 'NOT met'})")
+    print(f"commanded vs direction when due: RMS {c['rms_deg']:.4f} deg, max "
+          f"{c['max_deg']:.4f} deg; sampler error {r['sampler_error_deg']:.1e} deg; "
+          f"{r['overruns']} overruns ({r['skipped_ticks']} ticks skipped), jitter p99 "
+          f"{r['jitter_p99_ms']:.2f} ms")
+
+
+if __name__ == "__main__":
+    main()
