@@ -333,3 +333,34 @@ def write_script(tmp_path):
         return path
 
     return write
+
+
+@pytest.fixture
+def fake_clock_controller():
+    """A factory of controllers over the in-process bus, both on one fake clock (exact
+    deadlines, no real time): ``with fake_clock_controller(settings, **options) as c``,
+    ``options`` as Controller takes them (``log``, ``on_tick``)."""
+    import contextlib
+
+    from boresight import dynamixel
+    from boresight.controller import Controller
+    from boresight.unit import (
+        codec_from_settings,
+        controller_options_from_settings,
+        driver_options_from_settings,
+        pantilt_from_settings,
+    )
+
+    @contextlib.contextmanager
+    def open_controller(settings, **options):
+        clock = FakeClock(100.0)
+        with InProcessBus(settings.sim, settings.bus.baud, clock) as bus:
+            link = dynamixel.PortLink(bus.port, 250.0, open_serial=bus.open_serial,
+                                      clock_s=bus.clock_s)
+            with dynamixel.Driver(codec_from_settings(settings), link,
+                                  driver_options_from_settings(settings)) as driver:
+                yield Controller(controller_options_from_settings(settings), driver,
+                                 pantilt_from_settings(settings), clock=clock,
+                                 sleep=clock.sleep, spin_s=0.0, **options)
+
+    return open_controller

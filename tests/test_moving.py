@@ -3,26 +3,17 @@ branch), then Controller.track following one on the in-process bus on a fake clo
 
 from __future__ import annotations
 
-import contextlib
 import math
 
 import numpy as np
 import pytest
 
-from boresight import dynamixel
-from boresight.controller import Controller
 from boresight.follower import JointLimits
 from boresight.kinematics import PanTilt
 from boresight.moving import MovingTarget
-from boresight.sim.inprocess import FakeClock, InProcessBus
 from boresight.targets import Direction
 from boresight.telemetry import TickLog, read_tick_log
-from boresight.unit import (
-    codec_from_settings,
-    controller_options_from_settings,
-    driver_options_from_settings,
-    pantilt_from_settings,
-)
+from boresight.unit import pantilt_from_settings
 
 RATE_HZ = 100.0
 R = math.radians
@@ -166,22 +157,8 @@ def test_without_a_plan_a_pan_at_its_stop_winds_back_the_other_way_round():
     assert math.degrees(q[-1, 0]) == pytest.approx(wrapped, abs=1e-9)
 
 
-@contextlib.contextmanager
-def fake_clock_controller(settings, **options):
-    """A controller over the in-process bus, both on one fake clock (exact deadlines)."""
-    clock = FakeClock(100.0)
-    with InProcessBus(settings.sim, settings.bus.baud, clock) as bus:
-        link = dynamixel.PortLink(bus.port, 250.0, open_serial=bus.open_serial,
-                                  clock_s=bus.clock_s)
-        with dynamixel.Driver(codec_from_settings(settings), link,
-                              driver_options_from_settings(settings)) as driver:
-            yield Controller(controller_options_from_settings(settings), driver,
-                             pantilt_from_settings(settings), clock=clock, sleep=clock.sleep,
-                             spin_s=0.0, **options)
-
-
 def test_track_follows_a_moving_target_tick_by_tick_and_logs_its_true_direction(
-        tmp_path, instant_settings, tick_recorder):
+        tmp_path, instant_settings, tick_recorder, fake_clock_controller):
     settings = instant_settings()
     pantilt = pantilt_from_settings(settings)
     ticks = tick_recorder()

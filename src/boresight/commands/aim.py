@@ -273,17 +273,20 @@ def parse_target(text: str, site: Site | None = None) -> np.ndarray | Direction:
         Not three finite numbers, nor a direction or geodetic point (the message
         quotes the text).
     """
+    fields = None
     try:
         if text[0] in "[{":
             data = json.loads(text)
             if site is not None and isinstance(data, dict) and not set("xyz") & set(data):
-                return target_from_fields(data, site)
+                fields = data
             values = [data[k] for k in "xyz"] if isinstance(data, dict) else list(data)
         else:
             values = text.replace(",", " ").split()
         point = np.array([float(v) for v in values], dtype=float)
     except (ValueError, TypeError, KeyError):
         point = np.empty(0)
+    if fields is not None:
+        return target_from_fields(fields, site)
     if point.shape != (3,) or not np.isfinite(point).all():
         raise ConfigError(f"want 3 finite numbers x y z (m), got {text!r}")
     return point

@@ -40,7 +40,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """List the passes and how the unit follows each."""
-    if args.tle is None or args.sat is None:
+    if not targeting.check_sky_options(args):
         raise UsageError("boresight passes: needs --tle FILE and --sat NAME_OR_ID")
     if not 0.0 < args.hours <= 24.0 * 30:
         raise UsageError(f"boresight passes: --hours must be in (0, 720], got {args.hours:g}")

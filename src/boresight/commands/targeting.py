@@ -65,11 +65,12 @@ def add_sky_options(parser: argparse.ArgumentParser, *, body: bool = True) -> No
 
 def check_sky_options(args: argparse.Namespace) -> bool:
     """Whether the options name a sky target; usage errors for half-given ones."""
-    if (args.tle is None) != (args.sat is None):
+    sky, tle, sat = (getattr(args, key, None) for key in ("sky", "tle", "sat"))
+    if (tle is None) != (sat is None):
         raise UsageError(f"boresight {args.verb}: --tle FILE and --sat NAME_OR_ID go together")
-    if getattr(args, "sky", None) is not None and args.tle is not None:
+    if sky is not None and tle is not None:
         raise UsageError(f"boresight {args.verb}: give --sky or --tle/--sat, not both")
-    return getattr(args, "sky", None) is not None or args.tle is not None
+    return sky is not None or tle is not None
 
 
 def check_target(args: argparse.Namespace, point: list, required: bool = True) -> None:
