@@ -41,9 +41,10 @@ def test_readme_quick_start_has_install_main_job_and_tests():
 def user_folder(tmp_path_factory):
     """One scratch folder for all README commands, in order, as a user would run them
     (a later command may read a log an earlier one wrote); it sees the repository's
-    config/, and what the commands write lands in it."""
+    config/ and tests/ (its test data), and what the commands write lands in it."""
     folder = tmp_path_factory.mktemp("readme")
     (folder / "config").symlink_to(ROOT / "config")
+    (folder / "tests").symlink_to(ROOT / "tests")
     return folder
 
 

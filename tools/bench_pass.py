@@ -14,7 +14,10 @@ present ticks) and the target's true direction at that tick (the log's
 direction at the tick they are due (one tick after they are sent), which
 leaves out the servos' ticks and the bus.
 
-Usage: ``python tools/bench_pass.py [--time-scale K] [--port P] [--json]``
+The machine is shared: the load average is printed with the figures, and
+``--nice -10`` runs the benchmark favoured like the virtual bus process is.
+
+Usage: ``python tools/bench_pass.py [--time-scale K] [--port P] [--nice N] [--json]``
 """
 
 from __future__ import annotations
@@ -84,8 +87,15 @@ def run(time_scale: float, port: str | None) -> dict:
     read = following_rows & ~np.isnan(log["pan_present_rad"])
     present = pantilt.forward(log["pan_present_rad"][read], log["tilt_present_rad"][read])
     measured = angles_deg(present[:, :3, 0], truth[read])
-    # A sample is due one tick after it is sent: against the next row's truth.
-    due = following_rows[:-1] & following_rows[1:]
+    # The ticks right after skipped deadlines (an overrun: the machine's load), apart.
+    late = np.zeros(len(log["t_s"]), dtype=bool)
+    skipped = np.flatnonzero(np.diff(log["t_s"]) > 1.5 / settings.controller.rate_hz) + 1
+    for lag in range(3):
+        late[np.minimum(skipped + lag, len(late) - 1)] = True
+    # A sample is due one tick after it is sent: against the next row's truth (where that
+    # row is the next tick, not one after skipped deadlines).
+    next_tick = np.isclose(np.diff(log["t_s"]), 1.0 / settings.controller.rate_hz)
+    due = following_rows[:-1] & following_rows[1:] & next_tick
     commanded = pantilt.forward(log["pan_cmd_rad"][:-1][due], log["tilt_cmd_rad"][:-1][due])
     return {
         "time_scale": time_scale, "port": port or settings.bus.port,
@@ -95,6 +105,7 @@ def run(time_scale: float, port: str | None) -> dict:
         "max_time_scale": plan.follow.max_time_scale,
         "sampler_error_deg": math.degrees(plan.target.direction_at.sampled.max_error_rad),
         "measured": figures(measured),
+        "measured_on_time": figures(measured[~late[read]]),
         "commanded": figures(angles_deg(commanded[:, :3, 0], truth[1:][due])),
         "overruns": result.stats.overruns, "skipped_ticks": result.stats.skipped_ticks,
         "jitter_p99_ms": result.stats.jitter_p99_s * 1e3,
@@ -106,8 +117,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--time-scale", type=float, default=10.0, help="default 10")
     parser.add_argument("--port", help="default bus.port (sim: the pty bus)")
+    parser.add_argument("--nice", type=int, default=0,
+                        help="niceness of the benchmark process (e.g. -10, as the virtual bus "
+                             "takes; needs permission)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
+    if args.nice:
+        os.setpriority(os.PRIO_PROCESS, 0, args.nice)
     r = run(args.time_scale, args.port)
     if args.json:
         print(json.dumps(r))
@@ -118,11 +134,15 @@ def main() -> None:
           f"{r['time_scale']:g} ({r['pass_s'] / r['time_scale']:.1f} s; fits up to "
           f"{r['max_time_scale']:.0f}), {r['branch']} branch, peak pan "
           f"{r['peak_rate_deg_s'][0]:.1f} deg/s, tilt {r['peak_rate_deg_s'][1]:.1f} deg/s, on "
-          f"{r['port']}, load average {r['load_average']:.2f}")
+          f"{r['port']}, load average {r['load_average']:.2f}, niceness "
+          f"{os.getpriority(os.PRIO_PROCESS, 0)}")
     print(f"read-back vs true direction: RMS {m['rms_deg']:.4f} deg, p99 {m['p99_deg']:.4f} "
           f"deg, max {m['max_deg']:.4f} deg over {m['samples']} ticks "
           f"(targets RMS <= {TARGET_RMS_DEG}, max <= {TARGET_MAX_DEG}: "
           f"{'met' if met else 'NOT met'})")
+    o = r["measured_on_time"]
+    print(f"  leaving out the 3 ticks after each overrun: RMS {o['rms_deg']:.4f} deg, p99 "
+          f"{o['p99_deg']:.4f} deg, max {o['max_deg']:.4f} deg over {o['samples']} ticks")
     print(f"commanded vs direction when due: RMS {c['rms_deg']:.4f} deg, max "
           f"{c['max_deg']:.4f} deg; sampler error {r['sampler_error_deg']:.1e} deg; "
           f"{r['overruns']} overruns ({r['skipped_ticks']} ticks skipped), jitter p99 "

@@ -20,7 +20,6 @@ with the largest time scale that fits.
 
 from __future__ import annotations
 
-import datetime
 import math
 import time
 from collections.abc import Callable
@@ -34,7 +33,7 @@ from boresight.moving import MovingTarget
 from boresight.passes import SAMPLER_STEP_S, Pass, PassFollow, find_passes, follow_span
 from boresight.planning import MotionLimits
 from boresight.sky import SampledTarget, SkyTarget
-from boresight.targets import Site
+from boresight.targets import Site, iso_from_utc_s
 
 #: How far ahead of the start a satellite's next pass is looked for, s.
 PASS_SEARCH_S = 86_400.0
@@ -173,7 +172,7 @@ def plan_sky_follow(sky: SkyTarget, site: Site, pantilt: PanTilt, limits: Motion
     sampled = sky.sampled(begin_utc_s, end_utc_s - begin_utc_s,
                           min(SAMPLER_STEP_S, end_utc_s - begin_utc_s))
     follow = follow_span(sky, begin_utc_s, end_utc_s, solve, **unit, sampled=sampled)
-    _check_time_scale(f"{sky.name}'s pass at {_iso(pass_.rise_utc_s)}", follow, limits,
+    _check_time_scale(f"{sky.name}'s pass at {iso_from_utc_s(pass_.rise_utc_s)}", follow, limits,
                       time_scale)
     directions = WorldDirections(sky, site.world_from_enu, sampled.step_s,
                                  end_utc_s - begin_utc_s, sampled)
@@ -213,8 +212,8 @@ def _next_pass(sky: SkyTarget, utc_s: float) -> Pass:
     for pass_ in find_passes(sky, utc_s, PASS_SEARCH_S):
         if pass_.set_utc_s > utc_s:
             return pass_
-    raise ConfigError(f"{sky.name} does not rise above the horizon from {_iso(utc_s)} to "
-                      f"{_iso(utc_s + PASS_SEARCH_S)}")
+    raise ConfigError(f"{sky.name} does not rise above the horizon from {iso_from_utc_s(utc_s)} to "
+                      f"{iso_from_utc_s(utc_s + PASS_SEARCH_S)}")
 
 
 def _check_time_scale(what: str, follow: PassFollow, limits: MotionLimits,
@@ -243,7 +242,3 @@ def _round_down(value: float, digits: int = 3) -> float:
         return value
     scale = 10.0 ** (digits - 1 - math.floor(math.log10(value)))
     return math.floor(value * scale) / scale
-
-
-def _iso(utc_s: float) -> str:
-    return datetime.datetime.fromtimestamp(round(utc_s), datetime.timezone.utc).isoformat()

@@ -22,6 +22,7 @@ one says in one line how to install it.
 
 from __future__ import annotations
 
+import datetime
 import json
 import math
 from dataclasses import dataclass
@@ -36,6 +37,12 @@ from boresight.kinematics import PanTilt
 #: The JSON fields of a direction and of a geodetic point in a target line.
 AZEL_FIELDS = ("az_deg", "el_deg")
 GEO_FIELDS = ("lat_deg", "lon_deg", "alt_m")
+
+
+def iso_from_utc_s(utc_s: float) -> str:
+    """POSIX UTC seconds as ISO 8601 to the second (``2014-01-23T06:21:46Z``), for messages."""
+    moment = datetime.datetime.fromtimestamp(round(utc_s), datetime.timezone.utc)
+    return moment.strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 @dataclass(frozen=True)

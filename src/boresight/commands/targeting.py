@@ -18,6 +18,7 @@ from boresight import config
 from boresight.commands import finite_float
 from boresight.errors import UsageError
 from boresight.targets import Direction, Site
+from boresight.targets import iso_from_utc_s as iso
 from boresight.unit import site_from_settings
 
 
@@ -34,10 +35,7 @@ def iso_time(text: str) -> float:
             - datetime.datetime(1970, 1, 1, tzinfo=datetime.timezone.utc)).total_seconds()
 
 
-def iso(utc_s: float) -> str:
-    """POSIX UTC seconds as ISO 8601 to the second (``2014-01-23T06:21:36Z``)."""
-    moment = datetime.datetime.fromtimestamp(round(utc_s), datetime.timezone.utc)
-    return moment.strftime("%Y-%m-%dT%H:%M:%SZ")
+
 
 
 def add_point_options(parser: argparse.ArgumentParser) -> None:
