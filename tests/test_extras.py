@@ -17,6 +17,7 @@ SKY = ('BoresightError sky targets need skyfield, sgp4 and skyfield-data: '
     ("skyfield", "boresight.sky", SKY),
     ("skyfield_data", "boresight.sky", SKY),
     ("skyfield", "boresight.passes", SKY),
+    ("skyfield", "boresight.following", SKY),
 ])
 def test_a_missing_extra_says_how_to_install_it(blocked, feature, says):
     # None in sys.modules makes "import blocked" raise ImportError, as if not installed.

@@ -100,7 +100,7 @@ def test_a_pass_too_fast_for_the_joints_fails_before_it_moves_saying_what_scale_
 def test_a_satellite_that_never_rises_and_a_bad_duration_are_named(unit):
     south_pole = Site(latitude_deg=-89.0, longitude_deg=0.0)
     with pytest.raises(ConfigError, match=r"ISS \(ZARYA\) does not rise above the horizon from "
-                                          r"2014-01-23T06:00:00\+00:00 to 2014-01-24T06:00"):
+                                          r"2014-01-23T06:00:00Z to 2014-01-24T06:00:00Z"):
         following.plan_sky_follow(south_pole.satellite(ISS_TLE, "25544"), south_pole, *unit,
                                   start_utc_s=START)
     with pytest.raises(ConfigError, match="the duration to follow sun must be > 0 s, got 0"):

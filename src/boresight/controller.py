@@ -16,7 +16,8 @@ The primitives, shared by ``aim``, ``home``, ``track`` and scripted runs:
   timeout, and measure the residual pointing error;
 - :meth:`Controller.move_to` (joint angles) = plan_move + follow + settle;
   :meth:`Controller.aim_at` (a point) solves the angles and moves there;
-  :meth:`Controller.track` follows a stream of points with a
+  :meth:`Controller.track` follows a stream of targets (points, directions, or a
+  moving target sampled every tick: :mod:`boresight.moving`) with a
   :class:`~boresight.tracking.Tracker`.
 
 Every tick produces a :class:`~boresight.telemetry.TickRecord`, written to the
