@@ -115,7 +115,7 @@ def run_aim(args: argparse.Namespace) -> int:
         raise _usage(f"aim: --duration must be > 0 s, got {args.duration:g}")
     _check_speed(args)
     settings = load_settings(args)
-    fixed = targeting.fixed_target(args, settings)
+    named_target = targeting.named_target(args, settings)
 
     def aim(controller: Controller) -> SettleResult:
         options = {"profile": args.profile, "speed_rad_s": _speed_rad_s(args),
@@ -126,12 +126,12 @@ def run_aim(args: argparse.Namespace) -> int:
                 if value is not None:
                     goal_rad[axis] = math.radians(value)
             return controller.move_to(goal_rad, **options)
-        if fixed is not None:
-            return controller.aim_at(fixed.target, **options)
+        if named_target is not None:
+            return controller.aim_at(named_target.target, **options)
         target = _to_world(controller.pantilt, args.frame, np.array(point, dtype=float))
         return controller.aim_at(target, **options)
 
-    return _with_controller(args, aim, settings, fixed)
+    return _with_controller(args, aim, settings, named_target)
 
 
 def run_home(args: argparse.Namespace) -> int:
@@ -187,14 +187,15 @@ def _track_sky(args: argparse.Namespace) -> int:
     for start, end in plan.follow.gaps:
         print(f"boresight track: note: off target for {end - start:.1f} s from "
               f"{targeting.iso(start)} (out of the joints' reach or speed)", file=sys.stderr)
-    end = "ever" if math.isinf(plan.end_utc_s) else targeting.iso(plan.end_utc_s)
+    until = ("on (Ctrl-C stops)" if math.isinf(plan.end_utc_s)
+             else f"to {targeting.iso(plan.end_utc_s)}")
     scale = args.time_scale or 1.0
-    followed = targeting.FixedTarget(None, {
+    followed = targeting.NamedTarget(plan.target, {
         "name": plan.sky.name, "begin_utc": targeting.iso(plan.begin_utc_s),
         "end_utc": None if math.isinf(plan.end_utc_s) else targeting.iso(plan.end_utc_s),
         "time_scale": scale, "branch": plan.follow.branch, "gap_s": plan.follow.gap_s,
         "max_time_scale": plan.follow.max_time_scale},
-        [f"followed {plan.sky.name} from {targeting.iso(plan.begin_utc_s)} to {end} at time "
+        [f"followed {plan.sky.name} from {targeting.iso(plan.begin_utc_s)} {until} at time "
          f"scale {scale:g} ({plan.follow.branch} branch"
          + (f", {plan.follow.gap_s:.1f} s off target)" if plan.follow.gaps else ")")])
     return _with_controller(args, lambda controller: following.follow_sky(controller, plan),
@@ -293,7 +294,7 @@ def parse_target(text: str, site: Site | None = None) -> np.ndarray | Direction:
 
 
 def _with_controller(args: argparse.Namespace, job, settings=None,
-                     named: targeting.FixedTarget | None = None) -> int:
+                     named: targeting.NamedTarget | None = None) -> int:
     """Open the log and the driver, run ``job(controller)``, print the result (and what
     ``named`` says of the target)."""
     settings = load_settings(args) if settings is None else settings

@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     targeting.check_target(args, point)
     settings = load_settings(args)
     pantilt = pantilt_from_settings(settings)
-    named = targeting.fixed_target(args, settings)
+    named = targeting.named_target(args, settings)
     target = np.array(point, dtype=float) if named is None else named.target
     near = None if args.near is None else np.radians(args.near)
     if isinstance(target, Direction):

@@ -103,13 +103,13 @@ def sky_target(args: argparse.Namespace, site: Site):
 
 
 @dataclass(frozen=True)
-class FixedTarget:
-    """A target the options name, at one time.
+class NamedTarget:
+    """A target the options name, and what to report of it.
 
     Attributes
     ----------
-    target : numpy.ndarray, shape (3,), or Direction
-        In the world frame (a point, m, or a direction).
+    target : numpy.ndarray, shape (3,), Direction or MovingTarget
+        In the world frame (a point, m, a direction, or the sky followed).
     data : dict
         JSON fields to report: ``az_deg``, ``el_deg``, ``range_m`` (points and
         satellites), ``utc`` and ``name`` (sky).
@@ -122,16 +122,16 @@ class FixedTarget:
     lines: list = field(default_factory=list)
 
 
-def fixed_target(args: argparse.Namespace, settings: config.Settings) -> FixedTarget | None:
-    """The ``--azel``, ``--geo`` or sky target of ``args`` (sky at ``--at``, default now),
-    or None if none is given."""
+def named_target(args: argparse.Namespace, settings: config.Settings) -> NamedTarget | None:
+    """The ``--azel``, ``--geo`` or sky target of ``args`` at one time (sky at ``--at``,
+    default now), or None if none is given."""
     site = site_from_settings(settings)
     if getattr(args, "azel", None) is not None:
         az_deg, el_deg = args.azel
         if not -90.0 <= el_deg <= 90.0:
             raise UsageError(f"boresight {args.verb}: --azel elevation must be in [-90, 90] "
                              f"deg, got {el_deg:g}")
-        return FixedTarget(site.direction_from_azel(math.radians(az_deg), math.radians(el_deg)),
+        return NamedTarget(site.direction_from_azel(math.radians(az_deg), math.radians(el_deg)),
                            {"az_deg": az_deg, "el_deg": el_deg},
                            [f"az/el       {az_deg:.6f} deg, {el_deg:.6f} deg"])
     if getattr(args, "geo", None) is not None:
@@ -142,7 +142,7 @@ def fixed_target(args: argparse.Namespace, settings: config.Settings) -> FixedTa
         point = site.point_from_geodetic(lat_deg, lon_deg, alt_m)
         az, el, range_m = (float(v) for v in
                            site.local_frame().azelrange_from_geodetic(lat_deg, lon_deg, alt_m))
-        return FixedTarget(point, _azel_data(az, el, range_m),
+        return NamedTarget(point, _azel_data(az, el, range_m),
                            [_azel_line(az, el, range_m, "from the site")])
     if getattr(args, "sky", None) is None and getattr(args, "tle", None) is None:
         return None
@@ -153,7 +153,7 @@ def fixed_target(args: argparse.Namespace, settings: config.Settings) -> FixedTa
     satellite = sky.earth_satellite is not None
     data = {"name": sky.name, "utc": iso(utc_s), **_azel_data(az, el, range_m if satellite
                                                               else None)}
-    return FixedTarget(Direction(site.world_from_enu @ direction), data,
+    return NamedTarget(Direction(site.world_from_enu @ direction), data,
                        [f"sky         {sky.name} at {iso(utc_s)}"
                         + (" (refracted)" if sky.refraction else ""),
                         _azel_line(az, el, range_m if satellite else None, "topocentric")])
