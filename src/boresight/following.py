@@ -81,7 +81,9 @@ class WorldDirections:
         The site's rotation into the unit's world frame.
     step_s, chunk_s : float
         Spacing of the exact samples and the span of one sampler, s; a time
-        outside the sampler builds the next one (from that time).
+        outside the sampler builds the next one from that time (in the tick
+        that asks: 0.15 s for a day of a body at 300 s steps, once a day of
+        its time).
     sampled : SampledTarget or None
         A first sampler.
     """

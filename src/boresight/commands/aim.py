@@ -83,7 +83,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
 
     track = subparsers.add_parser(
         "track", parents=[common, unit, shape, frame],
-        help="follow target points read from stdin ('x y z' or JSON lines)")
+        help="follow target points read from stdin ('x y z' or JSON lines), or the sky")
     track.add_argument("--udp", metavar="[HOST:]PORT",
                        help="read the target lines from UDP datagrams instead (default host "
                             "127.0.0.1); an empty datagram ends the stream")
