@@ -19,6 +19,7 @@ FIT = 'BoresightError calibrate fit needs scipy: pip install "boresight[fit]"'
     ("skyfield_data", "boresight.sky", SKY),
     ("skyfield", "boresight.passes", SKY),
     ("scipy", "boresight.calibration.fit", FIT),
+    ("skyfield", "boresight.following", SKY),
 ])
 def test_a_missing_extra_says_how_to_install_it(blocked, feature, says):
     # None in sys.modules makes "import blocked" raise ImportError, as if not installed.

@@ -16,7 +16,8 @@ The primitives, shared by ``aim``, ``home``, ``track`` and scripted runs:
   timeout, and measure the residual pointing error;
 - :meth:`Controller.move_to` (joint angles) = plan_move + follow + settle;
   :meth:`Controller.aim_at` (a point) solves the angles and moves there;
-  :meth:`Controller.track` follows a stream of points with a
+  :meth:`Controller.track` follows a stream of targets (points, directions, or a
+  moving target sampled every tick: :mod:`boresight.moving`) with a
   :class:`~boresight.tracking.Tracker`.
 
 Every tick produces a :class:`~boresight.telemetry.TickRecord`, written to the
@@ -40,6 +41,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from boresight.follower import JointLimits
+from boresight.moving import MovingTarget
 from boresight.planning import (
     MotionLimits,
     MoveLike,
@@ -48,6 +51,7 @@ from boresight.planning import (
     plan_move_under,
     tick_times_s,
 )
+from boresight.targets import Direction, pointing_error, solve_target
 from boresight.telemetry import TickLog, TickRecord
 from boresight.ticker import DEFAULT_SPIN_S, LoopStats, Ticker, TickerMark
 from boresight.tracking import ClippedMove, Tracker
@@ -105,8 +109,9 @@ class SettleResult:
         Planned time of the (last) move, s.
     duration_s : float
         From the first tick to settled (or the timeout), on the controller's clock, s.
-    target : numpy.ndarray, shape (3,), or None
-        The (last) target point, world frame, m.
+    target : numpy.ndarray, shape (3,), Direction or None
+        The (last) target point, world frame, m, or direction (a moving
+        target's where it ended).
     targets : int
         Targets taken (1 for a point aim, 0 for a joint move).
     stats : LoopStats
@@ -143,11 +148,14 @@ class SettleResult:
             "settled": self.settled,
             "planned_duration_s": self.planned_duration_s,
             "duration_s": self.duration_s,
-            "target_m": None if self.target is None else [float(v) for v in self.target],
+            "target_m": (None if self.target is None or isinstance(self.target, Direction)
+                         else [float(v) for v in self.target]),
             "targets": self.targets,
         }
         if self.true_pointing_error_rad is not None:
             data["true_pointing_error_deg"] = math.degrees(self.true_pointing_error_rad)
+        if isinstance(self.target, Direction):
+            data["target_direction"] = [float(v) for v in self.target.vector]
         data.update(self.stats.as_dict())
         return data
 
@@ -199,11 +207,15 @@ class Controller:
         self.log = log
         self.on_tick = on_tick
         self.true_error = true_error
-        self._target = None  # what the unit aims at now (a world point), for true errors
+        self._target = None  # what the unit aims at now (a point, a Direction, a moving target)
         self.ticker = Ticker(options.rate_hz, clock=clock, sleep=sleep, spin_s=spin_s)
         self._clock = clock
         self._lower_rad = np.array([pantilt.pan_limits[0], pantilt.tilt_limits[0]], dtype=float)
         self._upper_rad = np.array([pantilt.pan_limits[1], pantilt.tilt_limits[1]], dtype=float)
+        self._joint_limits = JointLimits(
+            self._lower_rad, self._upper_rad,
+            np.asarray(options.limits.joint_speed_rad_s, dtype=float),
+            np.asarray(options.limits.joint_accel_rad_s2, dtype=float))
         self._commanded_rad: np.ndarray | None = None
         self._goal_ticks: np.ndarray | None = None
         self._present = None
@@ -341,19 +353,22 @@ class Controller:
         started_at = self._clock()
         move = self.plan_move(goal_rad, profile=profile, speed_rad_s=speed_rad_s,
                               duration_s=duration_s)
-        self._target = None if target is None else np.asarray(target, dtype=float)
+        self._target = target
         self._stream(move)
         return self._settle(target, move.duration_s, started_at, None, mark)
 
     def aim_at(self, target, *, profile: str | None = None, speed_rad_s: float | None = None,
                duration_s: float | None = None) -> SettleResult:
-        """Aim the boresight at ``target`` (world frame, m, shape (3,)) and wait until
-        settled.
+        """Aim the boresight at ``target`` (world frame, m, shape (3,), or a
+        :class:`~boresight.targets.Direction`) and wait until settled.
 
         The goal is the solution on the branch nearest the commanded angles.
         """
-        target = np.asarray(target, dtype=float)
-        goal_rad = self.pantilt.solve(target, near=self.commanded_rad)
+        if isinstance(target, Direction):
+            goal_rad = self.pantilt.solve_direction(target.vector, near=self.commanded_rad)
+        else:
+            target = np.asarray(target, dtype=float)
+            goal_rad = self.pantilt.solve(target, near=self.commanded_rad)
         return self.move_to(goal_rad, profile=profile, speed_rad_s=speed_rad_s,
                             duration_s=duration_s, target=target)
 
@@ -365,8 +380,10 @@ class Controller:
         ----------
         targets : iterable
             Polled once per tick, so it must not block: each item is a target
-            point (world frame, m, shape (3,)) or None for "nothing new this tick".
-            Wrap a blocking source (stdin, a socket) in
+            point (world frame, m, shape (3,)), a
+            :class:`~boresight.targets.Direction`, a
+            :class:`~boresight.moving.MovingTarget` or None for "nothing new this
+            tick". Wrap a blocking source (stdin, a socket) in
             :func:`~boresight.tracking.polled`.
         profile, speed_rad_s
             As for :meth:`plan_move`.
@@ -379,14 +396,18 @@ class Controller:
         blend from a fast state may overshoot a limit near the goal; the clipped
         joint waits at the limit), so no goal outside them is ever sent. When the
         stream ends, the move to the last target is finished and settled; the
-        result measures the pointing error against that target.
+        result measures the pointing error against that target. A moving target
+        is followed tick by tick (:class:`~boresight.moving.FollowMove`) until it
+        ends, each tick's record carrying its true direction.
         """
         mark = self._mark()
         started_at = self._clock()
 
         def plan_to(target, start_rad, start_velocity_rad_s) -> MoveLike:
-            goal_rad, _ = self.pantilt.solve(np.asarray(target, dtype=float), near=start_rad,
-                                             clamp=True)
+            if isinstance(target, MovingTarget):
+                return target.move_from(self.pantilt, self._joint_limits, self.ticker.rate_hz,
+                                        start_rad, start_velocity_rad_s)
+            goal_rad, _ = solve_target(self.pantilt, target, start_rad)
             move = self.plan_move(goal_rad, profile=profile, speed_rad_s=speed_rad_s,
                                   start_rad=start_rad,
                                   start_velocity_rad_s=start_velocity_rad_s)
@@ -396,13 +417,18 @@ class Controller:
         with Tracker(targets, plan_to, self.ticker.rate_hz, self.commanded_rad) as tracker:
 
             def step() -> bool:
+                tick = self.ticker.index
                 self._target = tracker.target
-                self._tick(tracker.command(self.ticker.index))
+                self._tick(tracker.command(tick),
+                           target_direction=tracker.target_direction_at(tick))
                 return not tracker.finished
 
             self._loop(step)
         planned_s = 0.0 if tracker.move is None else tracker.move.duration_s
-        return self._settle(tracker.target, planned_s, started_at, tracker.targets, mark)
+        last = tracker.target
+        if isinstance(last, MovingTarget):
+            last = tracker.move.end_target()
+        return self._settle(last, planned_s, started_at, tracker.targets, mark)
 
     # --- internals ---------------------------------------------------------------
 
@@ -412,7 +438,7 @@ class Controller:
         first tick, targets taken and stats mark for the result."""
         self._ensure_goal()
         if target is not None:
-            self._target = np.asarray(target, dtype=float)
+            self._target = target
         timeout_s = self.options.settle_timeout_s
         tolerance_ticks = self.options.settle_tolerance_ticks
         settled = False
@@ -431,8 +457,9 @@ class Controller:
             error_rad = _angle_between(self._boresight(present.position_rad),
                                        self._boresight(goal_rad))
         else:
-            target = np.asarray(target, dtype=float)
-            error_rad = float(self.pantilt.pointing_error(present.position_rad, target))
+            if not isinstance(target, Direction):
+                target = np.asarray(target, dtype=float)
+            error_rad = float(pointing_error(self.pantilt, present.position_rad, target))
         true_error_rad = None
         if self.true_error is not None:
             true_error_rad = self.true_error(self._aim_point(target, goal_rad),
@@ -469,9 +496,11 @@ class Controller:
             self._goal_ticks = self.driver.write_goals(self.commanded_rad)
             self._writes += 1
 
-    def _tick(self, cmd_rad: np.ndarray | None = None, *, read: bool | None = None):
+    def _tick(self, cmd_rad: np.ndarray | None = None, *, read: bool | None = None,
+              target_direction: np.ndarray | None = None):
         """One tick's work: send ``cmd_rad`` (None: keep the standing goal), read
-        back if due (or as ``read`` says), log, call the hook.
+        back if due (or as ``read`` says), log (with a moving target's
+        ``target_direction`` at the tick), call the hook.
 
         Returns the read-back state, or None on a tick without a read.
         """
@@ -486,27 +515,35 @@ class Controller:
             true_error_rad = None
             if present is not None and self.true_error is not None and self.log is not None:
                 true_error_rad = self.true_error(
-                    self._aim_point(self._target, self._commanded_rad), present.position_ticks)
+                    self._aim_point(self._target, self._commanded_rad, target_direction),
+                    present.position_ticks)
             record = TickRecord(
                 t_s=(self.ticker.t0 - self._session_t0) + self.ticker.elapsed_s,
                 cmd_rad=self._commanded_rad, goal_ticks=self._goal_ticks,
                 present_ticks=None if present is None else present.position_ticks,
                 present_rad=None if present is None else present.position_rad,
-                wrote=cmd_rad is not None, true_error_rad=true_error_rad)
+                wrote=cmd_rad is not None, true_error_rad=true_error_rad,
+                target_direction=target_direction)
             if self.log is not None:
                 self.log.write(record)
             if self.on_tick is not None:
                 self.on_tick(record)
         return present
 
-    def _aim_point(self, target, angles_rad) -> np.ndarray:
-        """The world point (3,) true errors are measured against: ``target``, or without
-        one a point :data:`FAR_M` out along the boresight of ``angles_rad``."""
-        if target is not None:
+    def _aim_point(self, target, angles_rad, target_direction=None) -> np.ndarray:
+        """The world point (3,) true errors are measured against: a point ``target`` itself;
+        else a point :data:`FAR_M` out from the boresight origin of ``angles_rad`` along
+        the target's direction (a :class:`~boresight.targets.Direction`, or a moving
+        target's ``target_direction`` at the tick), or along the boresight without one."""
+        if target_direction is None and isinstance(target, Direction):
+            target_direction = target.vector
+        if target_direction is None and target is not None and not isinstance(
+                target, MovingTarget):
             return np.asarray(target, dtype=float)
         angles_rad = np.asarray(angles_rad, dtype=float)
         pose = self.pantilt.forward(angles_rad[0], angles_rad[1])
-        return pose[:3, 3] + FAR_M * pose[:3, 0]
+        direction = pose[:3, 0] if target_direction is None else target_direction
+        return pose[:3, 3] + FAR_M * np.asarray(direction, dtype=float)
 
     def _boresight(self, angles_rad) -> np.ndarray:
         """The boresight direction (3,) in the world at (pan, tilt) ``angles_rad`` (2,) rad."""

@@ -10,6 +10,9 @@ One row per controller tick, with the columns of :data:`COLUMNS`:
     The Goal Position ticks standing on the servos at that tick.
 ``pan_present_ticks, tilt_present_ticks, pan_present_rad, tilt_present_rad``
     The read-back Present Position, empty on ticks without a read.
+``target_dir_x, target_dir_y, target_dir_z``
+    A moving target's true world direction (unit vector) at the tick's deadline,
+    empty without one.
 ``true_error_deg`` (only in the log of a virtual unit with a truth, :data:`TRUE_ERROR_COLUMN`)
     The true pointing error of the read-back pose, deg, empty on ticks without a read.
 
@@ -32,7 +35,8 @@ import numpy as np
 from boresight.errors import BoresightError
 
 COLUMNS = ("t_s", "pan_cmd_rad", "tilt_cmd_rad", "pan_goal_ticks", "tilt_goal_ticks",
-           "pan_present_ticks", "tilt_present_ticks", "pan_present_rad", "tilt_present_rad")
+           "pan_present_ticks", "tilt_present_ticks", "pan_present_rad", "tilt_present_rad",
+           "target_dir_x", "target_dir_y", "target_dir_z")
 #: The last column of a virtual unit's log whose truth is known (``[sim.truth]``).
 TRUE_ERROR_COLUMN = "true_error_deg"
 
@@ -57,6 +61,8 @@ class TickRecord:
         True if this tick sent a sync write (False while settling or dwelling).
     true_error_rad : float or None
         The true pointing error of the read-back pose (a virtual unit's truth), rad.
+    target_direction : numpy.ndarray, shape (3,), or None
+        A moving target's true world direction at the tick's deadline.
     """
 
     t_s: float
@@ -66,6 +72,7 @@ class TickRecord:
     present_rad: np.ndarray | None
     wrote: bool
     true_error_rad: float | None = None
+    target_direction: np.ndarray | None = None
 
 
 class TickLog:
@@ -113,12 +120,14 @@ class TickLog:
         else:
             present = (int(record.present_ticks[0]), int(record.present_ticks[1]),
                        repr(float(record.present_rad[0])), repr(float(record.present_rad[1])))
+        target: tuple = (("", "", "") if record.target_direction is None
+                          else tuple(repr(float(v)) for v in record.target_direction))
         if self._true_error:
-            present += ("" if record.true_error_rad is None
-                        else repr(math.degrees(record.true_error_rad)),)
+            target += ("" if record.true_error_rad is None
+                       else repr(math.degrees(record.true_error_rad)),)
         self._writer.writerow((repr(float(record.t_s)), repr(float(record.cmd_rad[0])),
                                repr(float(record.cmd_rad[1])), int(record.goal_ticks[0]),
-                               int(record.goal_ticks[1])) + present)
+                               int(record.goal_ticks[1])) + present + target)
         self.rows += 1
         self._pending += 1
         if self._pending >= self._flush_every:

@@ -9,6 +9,7 @@ A new front end calls :func:`open_unit`; a new transport is one entry in
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +20,7 @@ from boresight.errors import ConfigError
 from boresight.kinematics import PanTilt
 from boresight.planning import MotionLimits, MoveOptions
 from boresight.pointing_model import CalibratedPanTilt, PointingTerms, angle_off_boresight
+from boresight.targets import Site
 from boresight.telemetry import TickLog
 
 #: Allowance past a reply's wire time on a virtual bus the root spawned, ms: a servo
@@ -54,6 +56,16 @@ def pointing_terms_from_settings(settings: config.Settings) -> PointingTerms:
     mount = settings.mount
     return PointingTerms(mount_rpy_rad=mount.rpy_rad, tilt_axis_in_pan_m=mount.tilt_axis_in_pan_m,
                          boresight_in_tilt_m=mount.boresight_in_tilt_m)
+
+
+def site_from_settings(settings: config.Settings) -> Site:
+    """The :class:`~boresight.targets.Site` of ``[site]`` (heading; position if given)."""
+    site = settings.site
+    located = site.latitude_rad is not None
+    return Site(heading_rad=site.heading_rad,
+                latitude_deg=math.degrees(site.latitude_rad) if located else None,
+                longitude_deg=math.degrees(site.longitude_rad) if located else None,
+                altitude_m=site.altitude_m)
 
 
 # -- transports: a port name -> the serial port the driver opens -----------------------------
