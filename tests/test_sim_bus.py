@@ -16,11 +16,11 @@ import pytest
 from boresight import config
 from boresight.codes import BROADCAST_ID, STATUS_ALERT, Instruction, StatusError
 from boresight.errors import BusError
+from boresight.host_latency import SPIN_DEFAULT_S, SPIN_MARGIN_S, SPIN_MAX_S, SPIN_MIN_S
 from boresight.servo_models import model_by_name
 from boresight.sim import VirtualBus, protocol
 from boresight.sim.bus import BOTHER, TCGETS2, _client_baud, _Wire
 from boresight.sim.engine import Reply
-from boresight.sim.host_latency import SPIN_DEFAULT_S, SPIN_MARGIN_S, SPIN_MAX_S, SPIN_MIN_S
 
 XL430 = model_by_name("XL430-W250")
 GOAL = XL430.item("Goal Position").address

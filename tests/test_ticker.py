@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
+import ctypes
+import sys
+import threading
+
 import numpy as np
 import pytest
 
 from boresight.errors import ConfigError
-from boresight.ticker import Ticker
+from boresight.host_latency import (
+    LONG_SLEEP_S,
+    SAMPLES,
+    SPIN_DEFAULT_S,
+    SPIN_MARGIN_S,
+    SPIN_MAX_S,
+)
+from boresight.ticker import DEFAULT_SPIN_S, Ticker
 
 
 def _run(ticker: Ticker, clock, work_s, ticks: int) -> list[float]:
@@ -43,21 +54,55 @@ def test_a_late_tick_skips_to_the_next_deadline_instead_of_bursting(stepping_clo
     assert ticker.overruns == 1 and ticker.skipped == 2
 
 
-def test_precise_sleep_spins_through_the_sleep_overshoot(stepping_clock):
-    # time.sleep wakes 0.3 ms late; sleeping until 0.5 ms before the deadline and
-    # spinning the rest starts every tick on time.
-    clock = stepping_clock(overshoot_s=0.0003)
-    ticker = Ticker(500.0, clock=clock, sleep=clock.sleep, spin_s=0.0005)
+def test_the_spin_covers_the_measured_sleep_overshoot(stepping_clock):
+    # time.sleep wakes 0.1 ms late: the first sleep ends the default spin before its
+    # deadline, every later one the measured lateness plus the margin; every tick
+    # starts on time.
+    clock = stepping_clock(overshoot_s=0.0001)
+    ticker = Ticker(500.0, clock=clock, sleep=clock.sleep)
     _run(ticker, clock, lambda k: 0.0005, 200)
-    assert np.allclose(clock.sleeps, 0.002 - 0.0005 - 0.0005, atol=1e-6)
+    assert clock.sleeps[0] == pytest.approx(0.002 - 0.0005 - SPIN_DEFAULT_S, abs=1e-6)
+    spin_s = 0.0001 + SPIN_MARGIN_S
+    assert np.allclose(clock.sleeps[1:], 0.002 - 0.0005 - spin_s, atol=1e-6)
+    assert ticker.spin_before_s(0.0015) == pytest.approx(spin_s, abs=1e-6)
     jitter = np.frombuffer(ticker.jitter_s, dtype=float)
     assert jitter.max() < 2e-6
-    # Without the spin the overshoot is the jitter.
-    clock = stepping_clock(overshoot_s=0.0003)
-    ticker = Ticker(500.0, clock=clock, sleep=clock.sleep, spin_s=0.0)
+
+
+def test_the_spin_is_bounded_and_none_without_one(stepping_clock):
+    # A loaded machine: sleeps wake 1 ms late. The spin stays at its bound (the
+    # host-latency bound, or a lower spin_s), and the rest of the overshoot is jitter.
+    for spin_s, expected_s in ((DEFAULT_SPIN_S, SPIN_MAX_S), (0.0001, 0.0001), (0.0, 0.0)):
+        clock = stepping_clock(overshoot_s=0.001)
+        ticker = Ticker(200.0, clock=clock, sleep=clock.sleep, spin_s=spin_s)
+        _run(ticker, clock, lambda k: 0.0005, 100)
+        assert ticker.spin_before_s(0.004) == pytest.approx(expected_s)
+        jitter = np.frombuffer(ticker.jitter_s, dtype=float)
+        assert np.allclose(jitter[1:], 0.001 - expected_s, atol=2e-6)
+    assert DEFAULT_SPIN_S == SPIN_MAX_S
+
+
+def test_the_spin_follows_the_lateness_as_the_machine_changes(stepping_clock):
+    clock = stepping_clock(overshoot_s=0.00025)
+    ticker = Ticker(500.0, clock=clock, sleep=clock.sleep)
     _run(ticker, clock, lambda k: 0.0005, 200)
+    assert ticker.spin_before_s(0.0015) == pytest.approx(0.00025 + SPIN_MARGIN_S, abs=1e-6)
+    clock.overshoot_s = 0.00005  # quieter: the spin shortens once the samples are new
+    _run(ticker, clock, lambda k: 0.0005, SAMPLES)
+    assert ticker.spin_before_s(0.0015) == pytest.approx(0.00005 + SPIN_MARGIN_S, abs=1e-6)
     jitter = np.frombuffer(ticker.jitter_s, dtype=float)
-    assert np.allclose(jitter, 0.0003, atol=2e-6)
+    assert jitter[0] == pytest.approx(0.00025 - SPIN_DEFAULT_S, abs=1e-6)  # none measured yet
+    assert jitter[1:].max() < 2e-6
+
+
+def test_long_sleeps_are_measured_apart(stepping_clock):
+    # At 20 Hz every sleep is a long one: its spin comes from long sleeps only.
+    clock = stepping_clock(overshoot_s=0.00015)
+    ticker = Ticker(20.0, clock=clock, sleep=clock.sleep)
+    _run(ticker, clock, lambda k: 0.001, 20)
+    assert ticker.spin_before_s(0.049) == pytest.approx(0.00015 + SPIN_MARGIN_S, abs=1e-6)
+    assert ticker.spin_before_s(LONG_SLEEP_S / 2) == SPIN_DEFAULT_S  # none measured
+    assert np.frombuffer(ticker.jitter_s, dtype=float).max() < 2e-6
 
 
 def test_since_a_mark_counts_only_later_ticks(stepping_clock):
@@ -128,3 +173,31 @@ def test_a_span_after_stop_keeps_the_schedule_and_counts_its_last_tick(stepping_
 def test_bad_rate_is_refused(rate_hz):
     with pytest.raises(ConfigError, match="tick rate"):
         Ticker(rate_hz)
+
+
+#: prctl options (Linux): set the calling thread's timer slack, ns; get it (the return
+#: value). A new thread starts with its creator's.
+PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux's timer slack")
+def test_the_thread_running_the_loop_gets_a_precise_timer_slack(stepping_clock):
+    prctl = ctypes.CDLL(None).prctl
+    slack_ns = {}
+
+    def loop():
+        slack_ns["before"] = prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+        clock = stepping_clock()
+        Ticker(100.0, clock=clock, sleep=clock.sleep).start()
+        slack_ns["after"] = prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+
+    kept_ns = prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+    prctl(PR_SET_TIMERSLACK, 70_000, 0, 0, 0)
+    try:
+        thread = threading.Thread(target=loop)
+        thread.start()
+        thread.join()
+        assert slack_ns == {"before": 70_000, "after": 1}
+        assert prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0) == 70_000  # other threads keep theirs
+    finally:
+        prctl(PR_SET_TIMERSLACK, kept_ns, 0, 0, 0)

@@ -1,8 +1,12 @@
 """The fixed-rate schedule of the loop and its statistics.
 
 :class:`Ticker` runs on absolute deadlines ``t0 + k / rate_hz`` of a monotonic
-clock, so it never drifts. It sleeps coarsely until shortly before a deadline
-and spins the rest (``spin_s``), because ``time.sleep`` overshoots by 0.1-0.4 ms.
+clock, so it never drifts. It sleeps until shortly before a deadline and spins
+the rest, because a sleep ends late: it measures by how much, sleep by sleep
+(:class:`~boresight.host_latency.HostLatency`), and spins as long as that
+lateness needs (its 95th percentile plus 20 us, 30-300 us), at most ``spin_s``.
+The thread running the loop gets a timer slack of 1 ns, so the kernel does not
+pad its sleeps by 50 us (:func:`~boresight.host_latency.precise_timer_slack`).
 A tick whose work runs past the next deadline is an *overrun*: the schedule then
 skips to the first deadline still ahead instead of catching up with a burst of
 ticks, and the skipped deadlines are counted. Consecutive spans (a move, its
@@ -16,6 +20,7 @@ deadline, never right after the previous one's last tick.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from array import array
 from collections.abc import Callable
@@ -24,9 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from boresight.errors import ConfigError
+from boresight.host_latency import SPIN_MAX_S, HostLatency, precise_timer_slack
 
-#: Default spin before each deadline, s: covers time.sleep's usual overshoot.
-DEFAULT_SPIN_S = 0.0005
+#: Default longest spin before each deadline, s: the bound of the measured one.
+DEFAULT_SPIN_S = SPIN_MAX_S
 
 
 @dataclass(frozen=True)
@@ -108,7 +114,9 @@ class Ticker:
     sleep : callable (float) -> None
         Coarse sleep, s (``time.sleep``; a fake clock's sleep in tests).
     spin_s : float
-        Stop the coarse sleep this long before a deadline and spin on ``clock``, s.
+        The longest spin on ``clock`` before a deadline, s (0: never spin). The
+        spin is as long as the lateness of this ticker's sleeps needs
+        (:meth:`spin_before_s`).
     cpu_clock : callable () -> float
         CPU clock of this thread, s, for the work time of a tick.
 
@@ -119,6 +127,7 @@ class Ticker:
     :meth:`stop` keeps the schedule: its tick 0 is the next deadline, so
     consecutive spans (a move, then settling) tick at the fixed rate with no
     back-to-back ticks between them. Counters accumulate over every span.
+    :attr:`latency` holds the lateness of its sleeps, as measured so far.
     """
 
     def __init__(self, rate_hz: float, *, clock: Callable[[], float] = time.monotonic,
@@ -140,6 +149,8 @@ class Ticker:
         self.cpu_s = 0.0
         self._cpu_at_start = 0.0
         self._next_s: float | None = None  # after stop(): the next deadline, s
+        self.latency = HostLatency()
+        self._precise_thread: int | None = None  # the thread given a precise timer slack
 
     @property
     def elapsed_s(self) -> float:
@@ -149,6 +160,9 @@ class Ticker:
     def start(self) -> None:
         """Begin tick 0: at the next deadline of the schedule :meth:`stop` ended,
         or now (on the first start, or if that deadline has passed)."""
+        if self._precise_thread != threading.get_ident():
+            precise_timer_slack()
+            self._precise_thread = threading.get_ident()
         now = self._clock()
         if self._next_s is not None and now < self._next_s:
             self._sleep_until(now, self._next_s)
@@ -185,12 +199,23 @@ class Ticker:
         self.ticks += 1
         self._cpu_at_start = self._cpu_clock()
 
+    def spin_before_s(self, sleep_s: float) -> float:
+        """How long the ticker spins before a deadline ``sleep_s`` away, s: as long as
+        such a sleep's measured lateness needs (:meth:`HostLatency.spin_s`), at most
+        ``spin_s``."""
+        return min(self._spin_s, self.latency.spin_s(sleep_s))
+
     def _sleep_until(self, now: float, deadline: float) -> None:
-        """Sleep coarsely, then spin, until ``deadline``; record the lateness."""
+        """Sleep, then spin, until ``deadline``; record how late the sleep ended and
+        how late the tick starts."""
         remaining = deadline - now
-        if remaining > self._spin_s:
-            self._sleep(remaining - self._spin_s)
-        woke = self._clock()
+        asked_s = remaining - self.spin_before_s(remaining)
+        if asked_s > 0.0:
+            self._sleep(asked_s)
+            woke = self._clock()
+            self.latency.record_wait(asked_s, woke - now)
+        else:
+            woke = self._clock()
         while woke < deadline:
             woke = self._clock()
         self.jitter_s.append(woke - deadline)

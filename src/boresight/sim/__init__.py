@@ -4,8 +4,8 @@ Bottom up: ``protocol`` frames packets; ``memory`` is a servo's control table
 and factory defaults, ``rules`` the write rules, ``motion`` the X-series
 position profiles, ``servo`` one servo made of those three; ``engine`` the
 servos of a bus answering packets (no I/O); ``bus`` the pty process with
-timing, faults and the spy log, ``host_latency`` what it measures of its own
-wake-ups; ``detached`` the one bus that outlives a command (``boresight sim
+timing (its waits timed by :mod:`boresight.host_latency`), faults and the spy
+log; ``detached`` the one bus that outlives a command (``boresight sim
 --detach``) and that port ``"sim"`` attaches to. See :class:`VirtualBus`.
 """
 

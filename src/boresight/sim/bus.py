@@ -13,7 +13,7 @@ back, on time:
   wire time; packets follow each other on the half-duplex bus (a request sent
   right after another starts when that one ends); an optional USB latency is
   added before bytes reach the client. The bus waits in the kernel and
-  measures how late it wakes (:mod:`~boresight.sim.host_latency`): a request
+  measures how late it wakes (:mod:`~boresight.host_latency`): a request
   that woke it is dated that much earlier, and it polls only for the last
   stretch before a reply is due, as long as its measured lateness needs. Each
   pty hop (request in, reply out) still adds the kernel's flip-buffer
@@ -48,8 +48,8 @@ from typing import Any
 from boresight.codes import baud_register_for
 from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
+from boresight.host_latency import HostLatency, precise_timer_slack
 from boresight.sim.engine import Engine
-from boresight.sim.host_latency import HostLatency
 from boresight.sim.wire import WireSchedule
 
 #: Niceness of the bus process (negative: favoured; ignored where not permitted).
@@ -57,12 +57,10 @@ BUS_NICENESS = -10
 #: How long a control request waits for client bytes still in flight in the pty, s.
 CONTROL_SETTLE_S = 1e-3
 #: How long the bus sleeps when nothing is due in instant timing (it wakes on any
-#: byte or request; realistic timing waits as :mod:`~boresight.sim.host_latency` says), s.
+#: byte or request; realistic timing waits as :mod:`~boresight.host_latency` says), s.
 IDLE_WAIT_S = 0.5
-#: prctl options (Linux): the signal this process gets when its parent exits; how
-#: much the kernel may pad a timed wait (timer slack), ns.
+#: prctl option (Linux): the signal this process gets when its parent exits.
 PR_SET_PDEATHSIG = 1
-PR_SET_TIMERSLACK = 29
 #: How long start() waits for the bus process to come up, s.
 START_TIMEOUT_S = 10.0
 #: How long stop() waits for it to exit before killing it, s.
@@ -208,7 +206,7 @@ class VirtualBus:
         """What the bus measured of its own wake-up lateness, s: ``wake_short_s``,
         ``wake_long_s`` (taken out of a request's arrival after a short or a long
         sleep) and ``reply_spin_s`` (how long it polls before a reply is due); see
-        :mod:`boresight.sim.host_latency`."""
+        :mod:`boresight.host_latency`."""
         return self._call("host_latency")
 
     def internal_errors(self) -> list[str]:
@@ -321,13 +319,6 @@ def _end_with_parent(parent_pid: int) -> None:
     on_parent_death(signal.SIGHUP, None)  # gone already, before the signal was armed?
 
 
-def _set_timer_slack() -> None:
-    """Let timed waits end when asked (Linux pads them by 50 us by default)."""
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
-
-
 def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=None) -> None:
     """Body of the bus process (``inherited``: the parent's end of ``conn``'s pipe)."""
     if inherited is not None:
@@ -351,7 +342,7 @@ def _serve(settings: SimSettings, baud: int, conn, parent_pid: int, inherited=No
         conn.send(("error", f"{type(error).__name__}: {error}"))
         return
     if settings.timing == "realistic":
-        _set_timer_slack()
+        precise_timer_slack()
     latency = HostLatency()
     os.set_blocking(master, False)
     wire = _Wire(master, settings, latency)

@@ -1,27 +1,30 @@
-"""How late the bus process wakes up, measured inside it, so the wire model does not
-count it as wire time.
+"""How late this process wakes from a timed wait, measured as it runs.
 
-A real Dynamixel wire has no sleeping process. The bus does: it waits in the
-kernel for the client's bytes and for the moment a reply is due, and a
-sleeping process runs later than the event that wakes it. That lateness grows
-with the sleep (a virtual CPU that idles longer halts deeper: ~20 us after a
-0.1 ms sleep, ~160 us after 50 ms on a 2-core VM with ``haltpoll``), so every
-timed wait of the bus records how much later than asked it woke, by class of
-sleep length (an idle bus waits short and long in turn to keep both classes
-measured). The bus then
+A process that sleeps until a moment runs later than that moment: the kernel's
+timer slack (50 us by default on Linux; :func:`precise_timer_slack` sets it to
+1 ns for the calling thread), the wake-up itself, and an idle virtual CPU that
+halts deeper the longer it idles (~20 us after a 0.1 ms sleep, ~160 us after
+50 ms on a 2-core VM with ``haltpoll``). :class:`HostLatency` records how much
+later than asked each timed wait ended, by class of sleep length, and says
 
-- dates a request that woke it that much earlier (a low quantile: it may
-  not answer early), and
-- stops sleeping a little before a reply is due and polls the rest (a high
-  quantile of the short-sleep lateness: the reply must rarely be late, and
-  the poll must stay short, for it holds a CPU the pty's kernel worker and
-  the client need on a small machine).
+- how long before a moment to stop sleeping and poll the rest (a high quantile
+  of the lateness of that class of sleep, plus a margin, bounded: the moment
+  must rarely be missed, and the poll must stay short, for it holds a CPU that
+  other processes need on a small machine): the controller's
+  :class:`~boresight.ticker.Ticker` before each tick's deadline, the virtual
+  bus before a reply is due;
+- how late a wait that an event ended likely woke (a low quantile: the virtual
+  bus dates a request that woke it that much earlier, so as not to count the
+  wake-up as wire time).
 """
 
 from __future__ import annotations
 
 import collections
+import contextlib
+import ctypes
 import itertools
+import sys
 
 #: A sleep at least this long counts as a long one (deeper idle), s.
 LONG_SLEEP_S = 10e-3
@@ -29,15 +32,25 @@ LONG_SLEEP_S = 10e-3
 SAMPLES = 128
 #: Quantile of the lateness taken out of a request's arrival time.
 WAKE_QUANTILE = 0.1
-#: Quantile of the short-sleep lateness the final poll before a reply covers.
+#: Quantile of the lateness the final poll before a moment covers.
 SPIN_QUANTILE = 0.95
 #: Bounds and margin of that poll, s.
 SPIN_MIN_S, SPIN_MAX_S, SPIN_MARGIN_S = 30e-6, 300e-6, 20e-6
-#: The poll before any lateness was measured, s.
+#: The poll before any lateness of the class was measured, s.
 SPIN_DEFAULT_S = 200e-6
 #: Timed waits of an idle bus, in turn: each one that runs out is a sample (the
 #: bus still wakes at once for a byte or a control request), s.
 IDLE_WAITS_S = (1e-3, 3e-3, 20e-3, 100e-3)
+#: prctl option (Linux): how much the kernel may pad a timed wait (timer slack), ns.
+PR_SET_TIMERSLACK = 29
+
+
+def precise_timer_slack() -> None:
+    """Let the calling thread's timed waits end when asked (Linux pads them by 50 us
+    by default); elsewhere, or if refused, nothing changes."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
 
 
 def _quantile(values, q: float) -> float:
@@ -46,7 +59,7 @@ def _quantile(values, q: float) -> float:
 
 
 class HostLatency:
-    """The wake-up lateness of the bus process, as measured so far."""
+    """The wake-up lateness of this process's timed waits, as measured so far."""
 
     def __init__(self):
         self._lateness = {False: collections.deque(maxlen=SAMPLES),
@@ -69,9 +82,10 @@ class HostLatency:
             return 0.0
         return min(blocked_s, _quantile(samples, WAKE_QUANTILE))
 
-    def spin_s(self) -> float:
-        """How long before a reply is due the bus stops sleeping and polls, s."""
-        samples = self._lateness[False]
+    def spin_s(self, sleep_s: float = 0.0) -> float:
+        """How long before a moment ``sleep_s`` away (default: a short sleep) the
+        process stops sleeping and polls, s."""
+        samples = self._lateness[sleep_s >= LONG_SLEEP_S]
         if not samples:
             return SPIN_DEFAULT_S
         return min(SPIN_MAX_S, max(SPIN_MIN_S, _quantile(samples, SPIN_QUANTILE)

@@ -1,10 +1,10 @@
-"""The bus's measure of its own wake-up lateness: what it takes out, how long it polls."""
+"""A process's measure of its own wake-up lateness: what it takes out, how long it polls."""
 
 from __future__ import annotations
 
 import pytest
 
-from boresight.sim.host_latency import (
+from boresight.host_latency import (
     IDLE_WAITS_S,
     LONG_SLEEP_S,
     SPIN_DEFAULT_S,
@@ -53,3 +53,15 @@ def test_an_idle_bus_waits_short_and_long_in_turn():
     waits = [latency.idle_wait_s() for _ in range(2 * len(IDLE_WAITS_S))]
     assert waits == list(IDLE_WAITS_S) * 2
     assert min(waits) < LONG_SLEEP_S <= max(waits)
+
+
+def test_the_poll_before_a_long_sleep_covers_the_long_sleeps_lateness():
+    latency = HostLatency()
+    for _ in range(10):
+        latency.record_wait(1e-3, 1e-3 + 50e-6)
+    assert latency.spin_s(2 * LONG_SLEEP_S) == SPIN_DEFAULT_S  # no long sleep measured yet
+    for _ in range(10):
+        latency.record_wait(2 * LONG_SLEEP_S, 2 * LONG_SLEEP_S + 150e-6)
+    assert latency.spin_s(2 * LONG_SLEEP_S) == pytest.approx(150e-6 + SPIN_MARGIN_S)
+    assert latency.spin_s(LONG_SLEEP_S / 2) == latency.spin_s() == pytest.approx(
+        50e-6 + SPIN_MARGIN_S)
