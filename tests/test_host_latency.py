@@ -65,3 +65,11 @@ def test_the_poll_before_a_long_sleep_covers_the_long_sleeps_lateness():
     assert latency.spin_s(2 * LONG_SLEEP_S) == pytest.approx(150e-6 + SPIN_MARGIN_S)
     assert latency.spin_s(LONG_SLEEP_S / 2) == latency.spin_s() == pytest.approx(
         50e-6 + SPIN_MARGIN_S)
+
+
+def test_the_poll_covers_the_quantile_asked_for():
+    latency = HostLatency()
+    for late_us in range(100):
+        latency.record_wait(1e-3, 1e-3 + late_us * 1e-6)
+    assert latency.spin_s(quantile=0.5) == pytest.approx(50e-6 + SPIN_MARGIN_S)
+    assert latency.spin_s(1e-3, 0.95) == latency.spin_s() == pytest.approx(95e-6 + SPIN_MARGIN_S)

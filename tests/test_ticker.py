@@ -95,6 +95,26 @@ def test_the_spin_follows_the_lateness_as_the_machine_changes(stepping_clock):
     assert jitter[1:].max() < 2e-6
 
 
+def test_the_spin_covers_the_median_lateness_not_the_rare_late_wake_up(stepping_clock):
+    # Nine sleeps in ten wake 40 us late, one 250 us: the spin covers the 40 us (and
+    # the margin); the rare late wake-up makes its tick late, the others start on time.
+    clock = stepping_clock()
+    overshoots_s = [0.00004] * 9 + [0.00025]
+
+    def sleep(duration_s):
+        clock.overshoot_s = overshoots_s[len(clock.sleeps) % len(overshoots_s)]
+        clock.sleep(duration_s)
+
+    ticker = Ticker(500.0, clock=clock, sleep=sleep)
+    _run(ticker, clock, lambda k: 0.0005, 200)
+    spin_s = 0.00004 + SPIN_MARGIN_S
+    assert ticker.spin_before_s(0.0015) == pytest.approx(spin_s, abs=1e-6)
+    jitter = np.frombuffer(ticker.jitter_s, dtype=float)[10:]
+    late = jitter > 2e-6
+    assert late.sum() == len(jitter) // 10
+    assert np.allclose(jitter[late], 0.00025 - spin_s, atol=2e-6)
+
+
 def test_long_sleeps_are_measured_apart(stepping_clock):
     # At 20 Hz every sleep is a long one: its spin comes from long sleeps only.
     clock = stepping_clock(overshoot_s=0.00015)

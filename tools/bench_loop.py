@@ -19,16 +19,28 @@ Then, on the pty:
 
 4. tick jitter (lateness of a tick's start after its deadline) p50/p99/max at
    100 Hz and 500 Hz (target p99 <= 1 ms), next to the baseline of the bare
-   scheduler with no bus in the same run;
-5. the controller's own CPU time per tick beyond the driver/SDK calls (which
-   are timed by a delegating wrapper around the real driver).
+   scheduler with no bus in the same run, and the spin the ticker settled on
+   before each deadline (from the measured lateness of its sleeps);
+5. the CPU time per tick (issue 12): the process's CPU time over the run
+   (``time.process_time``: driver, SDK, controller and the wait for each
+   deadline; the bus process not counted; target <= 150 us at 500 Hz), split
+   into the driver/SDK calls (timed by a delegating wrapper around the real
+   driver), the controller's own work and the wait (the spin before each
+   deadline, the sleep calls).
+
+``--load N`` then repeats the pty's sustained rate (1-2) and 4-5 beside N
+busy-loop processes (``bench_tick_cpu.busy_processes``: bounded in time, stopped
+at the end). The end of the report holds each of issue 12's figures against its
+target: sustained >= 0.8 of the wire ceiling idle and >= 0.5 beside one busy
+process, jitter p99 <= 1 ms at 500 Hz beside one busy process, CPU per tick <=
+150 us at 500 Hz; they are meant without ``--nice``.
 
 Each measurement is repeated (``--repeat``) and the best kept.
 
 The machine is shared: the load average is printed with the figures, and
 ``--nice -10`` runs the benchmark favoured like the virtual bus process is.
 
-Usage: ``python tools/bench_loop.py [--seconds S] [--repeat N] [--nice N] [--json]``
+Usage: ``python tools/bench_loop.py [--seconds S] [--repeat N] [--load N] [--nice N] [--json]``
 """
 
 from __future__ import annotations
@@ -43,6 +55,7 @@ from pathlib import Path
 
 import numpy as np
 from bench_inprocess import measure_inprocess
+from bench_tick_cpu import busy_processes, load_average
 
 from boresight import config
 from boresight.codes import Instruction
@@ -50,7 +63,7 @@ from boresight.dynamixel import Driver
 from boresight.sim import protocol
 from boresight.sim.engine import Engine
 from boresight.telemetry import TickLog, TickRecord
-from boresight.ticker import Ticker
+from boresight.ticker import LoopStats, Ticker
 from boresight.unit import controller_from_settings, driver_from_settings, pantilt_from_settings
 
 FREE_RUN_HZ = 100_000.0  # far above any reachable rate: every tick runs back to back
@@ -60,6 +73,14 @@ RATE_STEPS = (1.0, 0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.6, 0.5, 0.4, 0.3)
 TRANSPORT_PORTS = {"pty": "sim", "inprocess": "inprocess"}
 #: Target of the sustained rate's ratio to the wire ceiling, by transport.
 SUSTAINED_TARGETS = {"pty": 0.8, "inprocess": 0.9}
+#: Issue 12's targets: the pty's sustained rate beside one busy process (ratio to the
+#: wire ceiling), tick jitter p99 (at 500 Hz beside one busy process), s, and the CPU
+#: time per tick at 500 Hz, s.
+LOADED_SUSTAINED_TARGET = 0.5
+JITTER_P99_TARGET_S = 1e-3
+CPU_PER_TICK_TARGET_S = 150e-6
+#: The rates of the jitter and CPU measurements, Hz.
+JITTER_RATES_HZ = (100.0, 500.0)
 
 
 class TimedDriver:
@@ -96,12 +117,23 @@ def packaged_settings(timing: str = "realistic", rate_hz: float = 100.0) -> conf
         controller=dataclasses.replace(settings.controller, rate_hz=rate_hz))
 
 
-def run_rate(port: str, timing: str, rate_hz: float, seconds: float):
-    """Open the unit on ``port`` (``sim``, ``inprocess``) and stream a sweep of about
-    ``seconds`` at ``rate_hz``.
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One streamed sweep: the loop's stats, the timed driver, the wire time of one
+    tick's packets s, wall and process CPU time of the sweep s, and the spin the
+    ticker settled on before a deadline s."""
 
-    Returns (loop stats, the timed driver, wire time of one tick's packets s, wall s).
-    """
+    stats: LoopStats
+    timed: TimedDriver
+    tick_wire_s: float
+    wall_s: float
+    process_cpu_s: float
+    spin_s: float
+
+
+def run_rate(port: str, timing: str, rate_hz: float, seconds: float) -> Run:
+    """Open the unit on ``port`` (``sim``, ``inprocess``) and stream a sweep of about
+    ``seconds`` at ``rate_hz``."""
     settings = packaged_settings(timing, rate_hz)
     pantilt = pantilt_from_settings(settings)
     with driver_from_settings(settings, port) as driver:
@@ -110,11 +142,15 @@ def run_rate(port: str, timing: str, rate_hz: float, seconds: float):
         controller = controller_from_settings(settings, timed, pantilt)
         move = controller.plan_move(np.radians([60.0, 30.0]), duration_s=seconds)
         driver.link.sim.clear_logs()
-        began = time.perf_counter()
+        began, cpu = time.perf_counter(), time.process_time()
         controller.follow(move)
-        wall_s = time.perf_counter() - began
+        cpu_s, wall_s = time.process_time() - cpu, time.perf_counter() - began
         ceiling_s = tick_wire_time_s(settings, driver.link.sim.instruction_log())
-    return controller.stats, timed, ceiling_s, wall_s
+    stats = controller.stats
+    # The spin before a deadline a tick's typical sleep away (the period less the
+    # driver's wall time per tick).
+    spin_s = controller.ticker.spin_before_s(1.0 / rate_hz - timed.wall_s / max(stats.ticks, 1))
+    return Run(stats, timed, ceiling_s, wall_s, cpu_s, spin_s)
 
 
 def tick_wire_time_s(settings: config.Settings, instructions) -> float:
@@ -182,8 +218,9 @@ def measure_transport(port: str, seconds: float, repeat: int) -> dict:
     from the free-run rate until at most 1 % of ticks overrun, on ``port``."""
     figures: dict = {"port": port, "load_average": os.getloadavg()[0]}
     free_runs = [run_rate(port, "realistic", FREE_RUN_HZ, seconds) for _ in range(repeat)]
-    free, _, ceiling_s, wall_s = best(free_runs, key=lambda r: r[3] / r[0].ticks)
-    free_hz = free.ticks / wall_s
+    free = best(free_runs, key=lambda r: r.wall_s / r.stats.ticks)
+    ceiling_s = free.tick_wire_s
+    free_hz = free.stats.ticks / free.wall_s
     figures["wire_time_per_tick_us"] = ceiling_s * 1e6
     figures["wire_ceiling_hz"] = 1.0 / ceiling_s
     figures["free_run_hz"] = free_hz
@@ -194,8 +231,8 @@ def measure_transport(port: str, seconds: float, repeat: int) -> dict:
     figures["rates_tried"] = []
     for factor in RATE_STEPS:
         rate_hz = math.floor(free_hz * factor)
-        stats = best([run_rate(port, "realistic", rate_hz, seconds)[0] for _ in range(repeat)],
-                     key=lambda st: st.overruns / max(st.ticks, 1))
+        stats = best([run_rate(port, "realistic", rate_hz, seconds).stats
+                      for _ in range(repeat)], key=lambda st: st.overruns / max(st.ticks, 1))
         figures["rates_tried"].append([rate_hz, stats.overruns, stats.ticks])
         if stats.overruns <= SUSTAINED_OVERRUN_FRACTION * stats.ticks:
             figures["sustained_hz"] = rate_hz
@@ -204,11 +241,47 @@ def measure_transport(port: str, seconds: float, repeat: int) -> dict:
     return figures
 
 
+def measure_jitter(rate_hz: float, seconds: float, repeat: int) -> dict:
+    """Tick jitter at ``rate_hz`` on the pty (the run with the lowest p99 of ``repeat``)
+    against the bare scheduler's, and that run's CPU time per tick, split up."""
+    key = f"{rate_hz:g}hz"
+    baseline = best([bare_jitter(rate_hz, seconds) for _ in range(repeat)],
+                    key=lambda j: np.percentile(j, 99))
+    run = best([run_rate("sim", "realistic", rate_hz, max(seconds, 3.0))
+                for _ in range(repeat)], key=lambda r: r.stats.jitter_p99_s)
+    stats, ticks = run.stats, run.stats.ticks
+    return {f"jitter_p50_ms_{key}": stats.jitter_p50_s * 1e3,
+            f"jitter_p99_ms_{key}": stats.jitter_p99_s * 1e3,
+            f"jitter_max_ms_{key}": stats.jitter_max_s * 1e3,
+            f"overruns_{key}": [stats.overruns, ticks],
+            f"bare_jitter_p99_ms_{key}": float(np.percentile(baseline, 99)) * 1e3,
+            f"spin_us_{key}": run.spin_s * 1e6,
+            f"process_cpu_per_tick_us_{key}": run.process_cpu_s / ticks * 1e6,
+            f"cpu_per_tick_us_{key}": stats.cpu_per_tick_s * 1e6,
+            f"driver_cpu_per_tick_us_{key}": run.timed.cpu_s / ticks * 1e6,
+            f"own_cpu_per_tick_us_{key}": (stats.cpu_per_tick_s * ticks
+                                           - run.timed.cpu_s) / ticks * 1e6}
+
+
+def measure_loaded(busy: int, seconds: float, repeat: int) -> dict:
+    """The pty's sustained rate, jitter and CPU per tick beside ``busy`` busy-loop
+    processes."""
+    with busy_processes(busy):
+        figures: dict = {"busy_processes": busy, "load_average_start": os.getloadavg()[0],
+                         "pty": measure_transport("sim", seconds, repeat)}
+        for rate_hz in JITTER_RATES_HZ:
+            figures.update(measure_jitter(rate_hz, seconds, repeat))
+        figures["load_average_end"] = os.getloadavg()[0]
+    return figures
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=2.0, help="length of each run, s")
     parser.add_argument("--repeat", type=int, default=2,
                         help="repeat each measurement, keep the best (default 2)")
+    parser.add_argument("--load", type=int, default=0, metavar="N",
+                        help="also measure the pty beside N busy-loop processes")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--nice", type=int, default=0,
                         help="niceness of the benchmark process (e.g. -10, as the virtual "
@@ -218,47 +291,59 @@ def main() -> None:
     if args.nice:
         os.setpriority(os.PRIO_PROCESS, 0, args.nice)
     report: dict = {"load_average_start": os.getloadavg()[0],
+                    "load_averages_start": load_average(),
                     "niceness": os.getpriority(os.PRIO_PROCESS, 0)}
 
     # 1-3: each transport, the same measurements; in process also the bare SDK cycle.
     for key, port in TRANSPORT_PORTS.items():
         report[key] = measure_transport(port, seconds, repeat)
     report["pty"]["free_run_instant_timing_hz"] = max(
-        r[0].ticks / r[3] for r in (run_rate("sim", "instant", FREE_RUN_HZ, seconds)
-                                    for _ in range(repeat)))
+        r.stats.ticks / r.wall_s for r in (run_rate("sim", "instant", FREE_RUN_HZ, seconds)
+                                           for _ in range(repeat)))
     sdk_cycle = measure_inprocess(repeat=repeat)
     report["inprocess"]["sdk_cycle_vs_its_ceiling"] = sdk_cycle["inprocess_vs_ceiling"]
     report["inprocess"]["sdk_cycle_failures"] = sdk_cycle["inprocess_failures"]
 
-    # 4-5: jitter at 100 and 500 Hz against the bare scheduler, and the CPU time
-    # of a tick's work beyond the driver calls (timed by the wrapper), on the pty.
-    for rate_hz in (100.0, 500.0):
-        key = f"{rate_hz:g}hz"
-        baseline = best([bare_jitter(rate_hz, seconds) for _ in range(repeat)],
-                        key=lambda j: np.percentile(j, 99))
-        stats, timed, _, _ = best([run_rate("sim", "realistic", rate_hz, max(seconds, 3.0))
-                                   for _ in range(repeat)], key=lambda r: r[0].jitter_p99_s)
-        report[f"jitter_p50_ms_{key}"] = stats.jitter_p50_s * 1e3
-        report[f"jitter_p99_ms_{key}"] = stats.jitter_p99_s * 1e3
-        report[f"jitter_max_ms_{key}"] = stats.jitter_max_s * 1e3
-        report[f"overruns_{key}"] = [stats.overruns, stats.ticks]
-        report[f"bare_jitter_p99_ms_{key}"] = float(np.percentile(baseline, 99)) * 1e3
-        report[f"cpu_per_tick_us_{key}"] = stats.cpu_per_tick_s * 1e6
-        report[f"driver_cpu_per_tick_us_{key}"] = timed.cpu_s / stats.ticks * 1e6
-        report[f"own_cpu_per_tick_us_{key}"] = (stats.cpu_per_tick_s * stats.ticks
-                                                - timed.cpu_s) / stats.ticks * 1e6
+    # 4-5: jitter at 100 and 500 Hz against the bare scheduler, and the CPU time per
+    # tick, on the pty; then the pty beside busy processes.
+    for rate_hz in JITTER_RATES_HZ:
+        report.update(measure_jitter(rate_hz, seconds, repeat))
     report["log_row_cpu_us"] = log_row_cpu_s() * 1e6
+    if args.load:
+        report["loaded"] = measure_loaded(args.load, seconds, repeat)
     report["load_average_end"] = os.getloadavg()[0]
+    report["load_averages_end"] = load_average()
+    report["targets"] = targets(report)
     if args.json:
         print(json.dumps(report))
     else:
         print_report(report)
 
 
+def targets(report: dict) -> list[dict]:
+    """Issue 12's figures against their targets: ``name``, ``value``, ``target`` (with
+    its sense) and ``met``."""
+    rows = [("sustained rate idle / wire ceiling", report["pty"].get("sustained_vs_ceiling"),
+             ">=", SUSTAINED_TARGETS["pty"]),
+            ("CPU per tick at 500 Hz idle, us", report["process_cpu_per_tick_us_500hz"],
+             "<=", CPU_PER_TICK_TARGET_S * 1e6)]
+    loaded = report.get("loaded")
+    if loaded:
+        beside = f"beside {loaded['busy_processes']} busy"
+        rows += [(f"sustained rate {beside} / wire ceiling",
+                  loaded["pty"].get("sustained_vs_ceiling"), ">=", LOADED_SUSTAINED_TARGET),
+                 (f"jitter p99 at 500 Hz {beside}, ms", loaded["jitter_p99_ms_500hz"], "<=",
+                  JITTER_P99_TARGET_S * 1e3)]
+    return [{"name": name, "value": value, "target": f"{sense} {target:g}",
+             "met": value is not None and (value >= target if sense == ">=" else
+                                           value <= target)}
+            for name, value, sense, target in rows]
+
+
 def print_report(report: dict) -> None:
     """The figures for people."""
-    print(f"load average (1 min): {report['load_average_start']:.2f} at start, "
-          f"{report['load_average_end']:.2f} at end ({os.cpu_count()} CPUs); "
+    print(f"load average (1, 5, 15 min): {report['load_averages_start']} at start, "
+          f"{report['load_averages_end']} at end ({os.cpu_count()} CPUs); "
           f"niceness {report['niceness']}")
     for key, figures in ((key, report[key]) for key in TRANSPORT_PORTS):
         print_transport(key, figures)
@@ -267,20 +352,43 @@ def print_report(report: dict) -> None:
           f"wire ceiling ({sdk['sdk_cycle_failures']} failed transfers)")
     print(f"pty, instant timing: free run {report['pty']['free_run_instant_timing_hz']:.0f} "
           f"ticks/s")
-    for key in ("100hz", "500hz"):
-        overruns, ticks = report[f"overruns_{key}"]
-        print(f"jitter at {key[:-2]} Hz: p50 {report[f'jitter_p50_ms_{key}']:.3f} ms, p99 "
-              f"{report[f'jitter_p99_ms_{key}']:.3f} ms (target <= 1 ms), max "
-              f"{report[f'jitter_max_ms_{key}']:.3f} ms, overruns {overruns}/{ticks}; "
-              f"bare scheduler p99 {report[f'bare_jitter_p99_ms_{key}']:.3f} ms")
-        print(f"  CPU per tick: {report[f'cpu_per_tick_us_{key}']:.0f} us, of which driver+SDK "
-              f"{report[f'driver_cpu_per_tick_us_{key}']:.0f} us, controller own "
-              f"{report[f'own_cpu_per_tick_us_{key}']:.0f} us")
+    print_jitter(report)
     print(f"a CSV log row (--log) adds {report['log_row_cpu_us']:.1f} us of CPU per tick")
+    loaded = report.get("loaded")
+    if loaded:
+        print(f"beside {loaded['busy_processes']} busy-loop process(es) (load average "
+              f"{loaded['load_average_start']:.2f} at start, {loaded['load_average_end']:.2f} "
+              f"at end):")
+        print_transport("pty", loaded["pty"], LOADED_SUSTAINED_TARGET)
+        print_jitter(loaded)
+    print(f"issue 12's targets{'' if report['niceness'] == 0 else ' (meant at niceness 0)'}:")
+    for row in report["targets"]:
+        value = "none held" if row["value"] is None else f"{row['value']:.3g}"
+        print(f"  {row['name']}: {value} (target {row['target']}: "
+              f"{'met' if row['met'] else 'NOT met'})")
 
 
-def print_transport(key: str, figures: dict) -> None:
-    """One transport's rate figures for people."""
+def print_jitter(figures: dict) -> None:
+    """Jitter and CPU per tick at each rate for people."""
+    for key in (f"{rate_hz:g}hz" for rate_hz in JITTER_RATES_HZ):
+        overruns, ticks = figures[f"overruns_{key}"]
+        print(f"jitter at {key[:-2]} Hz: p50 {figures[f'jitter_p50_ms_{key}']:.3f} ms, p99 "
+              f"{figures[f'jitter_p99_ms_{key}']:.3f} ms (target <= 1 ms), max "
+              f"{figures[f'jitter_max_ms_{key}']:.3f} ms, overruns {overruns}/{ticks}; "
+              f"bare scheduler p99 {figures[f'bare_jitter_p99_ms_{key}']:.3f} ms; spin "
+              f"before a deadline {figures[f'spin_us_{key}']:.0f} us")
+        process_us = figures[f"process_cpu_per_tick_us_{key}"]
+        work_us = figures[f"cpu_per_tick_us_{key}"]
+        print(f"  CPU per tick (process): {process_us:.0f} us = work {work_us:.0f} us "
+              f"(driver+SDK {figures[f'driver_cpu_per_tick_us_{key}']:.0f} us, controller own "
+              f"{figures[f'own_cpu_per_tick_us_{key}']:.0f} us) + the wait for the deadline "
+              f"{process_us - work_us:.0f} us")
+
+
+def print_transport(key: str, figures: dict, target: float | None = None) -> None:
+    """One transport's rate figures for people (``target``: of the sustained rate, the
+    transport's idle one by default)."""
+    target = SUSTAINED_TARGETS[key] if target is None else target
     print(f"{key} (port {figures['port']}, load average {figures['load_average']:.2f} at its "
           f"start):")
     print(f"  wire time of one tick's packets: {figures['wire_time_per_tick_us']:.0f} us "
@@ -294,8 +402,7 @@ def print_transport(key: str, figures: dict) -> None:
     print(f"  rates tried (overruns/ticks): {tried}")
     if "sustained_hz" in figures:
         print(f"  highest sustained rate (<= 1 % overruns): {figures['sustained_hz']} Hz = "
-              f"{figures['sustained_vs_ceiling']:.2f} x the wire ceiling "
-              f"(target >= {SUSTAINED_TARGETS[key]})")
+              f"{figures['sustained_vs_ceiling']:.2f} x the wire ceiling (target >= {target})")
     else:
         print("  highest sustained rate: none of the rates tried held (machine too loaded?)")
 

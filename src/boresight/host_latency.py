@@ -7,12 +7,13 @@ halts deeper the longer it idles (~20 us after a 0.1 ms sleep, ~160 us after
 50 ms on a 2-core VM with ``haltpoll``). :class:`HostLatency` records how much
 later than asked each timed wait ended, by class of sleep length, and says
 
-- how long before a moment to stop sleeping and poll the rest (a high quantile
-  of the lateness of that class of sleep, plus a margin, bounded: the moment
-  must rarely be missed, and the poll must stay short, for it holds a CPU that
-  other processes need on a small machine): the controller's
-  :class:`~boresight.ticker.Ticker` before each tick's deadline, the virtual
-  bus before a reply is due;
+- how long before a moment to stop sleeping and poll the rest (a quantile of
+  the lateness of that class of sleep, plus a margin, bounded: the poll must
+  stay short, for it holds a CPU that other processes need on a small
+  machine): the virtual bus before a reply is due (a high quantile: a reply
+  must rarely be late), the controller's :class:`~boresight.ticker.Ticker`
+  before each tick's deadline (the median: a tick a few tens of us late
+  harms nothing, a spin costs CPU on every tick);
 - how late a wait that an event ended likely woke (a low quantile: the virtual
   bus dates a request that woke it that much earlier, so as not to count the
   wake-up as wire time).
@@ -32,7 +33,7 @@ LONG_SLEEP_S = 10e-3
 SAMPLES = 128
 #: Quantile of the lateness taken out of a request's arrival time.
 WAKE_QUANTILE = 0.1
-#: Quantile of the lateness the final poll before a moment covers.
+#: Quantile of the lateness the final poll before a moment covers, by default.
 SPIN_QUANTILE = 0.95
 #: Bounds and margin of that poll, s.
 SPIN_MIN_S, SPIN_MAX_S, SPIN_MARGIN_S = 30e-6, 300e-6, 20e-6
@@ -82,14 +83,14 @@ class HostLatency:
             return 0.0
         return min(blocked_s, _quantile(samples, WAKE_QUANTILE))
 
-    def spin_s(self, sleep_s: float = 0.0) -> float:
+    def spin_s(self, sleep_s: float = 0.0, quantile: float = SPIN_QUANTILE) -> float:
         """How long before a moment ``sleep_s`` away (default: a short sleep) the
-        process stops sleeping and polls, s."""
+        process stops sleeping and polls, s: the ``quantile`` of such sleeps' lateness
+        plus the margin, bounded."""
         samples = self._lateness[sleep_s >= LONG_SLEEP_S]
         if not samples:
             return SPIN_DEFAULT_S
-        return min(SPIN_MAX_S, max(SPIN_MIN_S, _quantile(samples, SPIN_QUANTILE)
-                                   + SPIN_MARGIN_S))
+        return min(SPIN_MAX_S, max(SPIN_MIN_S, _quantile(samples, quantile) + SPIN_MARGIN_S))
 
     def figures(self) -> dict[str, float]:
         """The estimates in use, s: wake-up after a short and a long sleep, final poll."""

@@ -4,9 +4,14 @@
 clock, so it never drifts. It sleeps until shortly before a deadline and spins
 the rest, because a sleep ends late: it measures by how much, sleep by sleep
 (:class:`~boresight.host_latency.HostLatency`), and spins as long as that
-lateness needs (its 95th percentile plus 20 us, 30-300 us), at most ``spin_s``.
-The thread running the loop gets a timer slack of 1 ns, so the kernel does not
-pad its sleeps by 50 us (:func:`~boresight.host_latency.precise_timer_slack`).
+lateness needs (its median plus 20 us, 30-300 us), at most ``spin_s``. The
+median, not a high quantile: a tick a few tens of us late harms nothing, while
+the spin costs CPU on every tick (measured at 500 Hz on the virtual bus, the
+95th percentile cost 75 us more per tick for no better jitter p99, which
+preemption sets, not the spin). The thread running the loop gets a timer slack
+of 1 ns, so the kernel does not pad its sleeps by 50 us
+(:func:`~boresight.host_latency.precise_timer_slack`).
+
 A tick whose work runs past the next deadline is an *overrun*: the schedule then
 skips to the first deadline still ahead instead of catching up with a burst of
 ticks, and the skipped deadlines are counted. Consecutive spans (a move, its
@@ -33,6 +38,8 @@ from boresight.host_latency import SPIN_MAX_S, HostLatency, precise_timer_slack
 
 #: Default longest spin before each deadline, s: the bound of the measured one.
 DEFAULT_SPIN_S = SPIN_MAX_S
+#: Quantile of the sleeps' lateness the spin covers.
+SPIN_QUANTILE = 0.5
 
 
 @dataclass(frozen=True)
@@ -201,9 +208,9 @@ class Ticker:
 
     def spin_before_s(self, sleep_s: float) -> float:
         """How long the ticker spins before a deadline ``sleep_s`` away, s: as long as
-        such a sleep's measured lateness needs (:meth:`HostLatency.spin_s`), at most
+        such a sleep's median lateness needs (:meth:`HostLatency.spin_s`), at most
         ``spin_s``."""
-        return min(self._spin_s, self.latency.spin_s(sleep_s))
+        return min(self._spin_s, self.latency.spin_s(sleep_s, SPIN_QUANTILE))
 
     def _sleep_until(self, now: float, deadline: float) -> None:
         """Sleep, then spin, until ``deadline``; record how late the sleep ended and
