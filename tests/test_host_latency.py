@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from boresight.host_latency import (
     IDLE_WAITS_S,
     LONG_SLEEP_S,
+    SAMPLES,
     SPIN_DEFAULT_S,
     SPIN_MARGIN_S,
     SPIN_MAX_S,
@@ -73,3 +75,19 @@ def test_the_poll_covers_the_quantile_asked_for():
         latency.record_wait(1e-3, 1e-3 + late_us * 1e-6)
     assert latency.spin_s(quantile=0.5) == pytest.approx(50e-6 + SPIN_MARGIN_S)
     assert latency.spin_s(1e-3, 0.95) == latency.spin_s() == pytest.approx(95e-6 + SPIN_MARGIN_S)
+
+
+def test_the_quantiles_are_those_of_the_last_samples_only():
+    # Random lateness, with repeats, well past the window: every estimate is the
+    # quantile of the last SAMPLES waits of its class, as sorting them would give.
+    rng = np.random.default_rng(3)
+    latency = HostLatency()
+    kept = []
+    for late_us in rng.integers(0, 300, size=5 * SAMPLES):
+        latency.record_wait(1e-3, 1e-3 + late_us * 1e-6)
+        kept = (kept + [late_us * 1e-6])[-SAMPLES:]
+        ordered = sorted(kept)
+        assert latency.spin_s(quantile=0.5) == pytest.approx(min(SPIN_MAX_S, max(
+            SPIN_MIN_S, ordered[len(ordered) // 2] + SPIN_MARGIN_S)), abs=1e-12)
+        assert latency.wake_s(1e-3) == pytest.approx(ordered[int(0.1 * len(ordered))],
+                                                     abs=1e-12)

@@ -21,6 +21,7 @@ later than asked each timed wait ended, by class of sleep length, and says
 
 from __future__ import annotations
 
+import bisect
 import collections
 import contextlib
 import ctypes
@@ -54,17 +55,32 @@ def precise_timer_slack() -> None:
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
 
 
-def _quantile(values, q: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+class _Recent:
+    """The last :data:`SAMPLES` values, kept sorted too: a quantile is one look-up, not
+    a sort (sorting 128 floats takes 10-15 us in a loop that sleeps between ticks)."""
+
+    def __init__(self):
+        self._arrived = collections.deque()
+        self._sorted: list[float] = []
+
+    def __len__(self) -> int:
+        return len(self._sorted)
+
+    def add(self, value: float) -> None:
+        if len(self._arrived) == SAMPLES:
+            del self._sorted[bisect.bisect_left(self._sorted, self._arrived.popleft())]
+        self._arrived.append(value)
+        bisect.insort(self._sorted, value)
+
+    def quantile(self, q: float) -> float:
+        return self._sorted[min(len(self._sorted) - 1, int(q * len(self._sorted)))]
 
 
 class HostLatency:
     """The wake-up lateness of this process's timed waits, as measured so far."""
 
     def __init__(self):
-        self._lateness = {False: collections.deque(maxlen=SAMPLES),
-                          True: collections.deque(maxlen=SAMPLES)}
+        self._lateness = {False: _Recent(), True: _Recent()}
         self._idle_waits = itertools.cycle(IDLE_WAITS_S)
 
     def idle_wait_s(self) -> float:
@@ -74,14 +90,14 @@ class HostLatency:
 
     def record_wait(self, asked_s: float, slept_s: float) -> None:
         """A timed wait of ``asked_s`` that ran out after ``slept_s``."""
-        self._lateness[asked_s >= LONG_SLEEP_S].append(max(0.0, slept_s - asked_s))
+        self._lateness[asked_s >= LONG_SLEEP_S].add(max(0.0, slept_s - asked_s))
 
     def wake_s(self, blocked_s: float) -> float:
         """How late the process likely woke after blocking ``blocked_s`` (at most that), s."""
         samples = self._lateness[blocked_s >= LONG_SLEEP_S]
         if not samples or blocked_s <= 0.0:
             return 0.0
-        return min(blocked_s, _quantile(samples, WAKE_QUANTILE))
+        return min(blocked_s, samples.quantile(WAKE_QUANTILE))
 
     def spin_s(self, sleep_s: float = 0.0, quantile: float = SPIN_QUANTILE) -> float:
         """How long before a moment ``sleep_s`` away (default: a short sleep) the
@@ -90,7 +106,7 @@ class HostLatency:
         samples = self._lateness[sleep_s >= LONG_SLEEP_S]
         if not samples:
             return SPIN_DEFAULT_S
-        return min(SPIN_MAX_S, max(SPIN_MIN_S, _quantile(samples, quantile) + SPIN_MARGIN_S))
+        return min(SPIN_MAX_S, max(SPIN_MIN_S, samples.quantile(quantile) + SPIN_MARGIN_S))
 
     def figures(self) -> dict[str, float]:
         """The estimates in use, s: wake-up after a short and a long sleep, final poll."""
