@@ -68,7 +68,7 @@ from boresight.unit import controller_from_settings, driver_from_settings, panti
 
 FREE_RUN_HZ = 100_000.0  # far above any reachable rate: every tick runs back to back
 SUSTAINED_OVERRUN_FRACTION = 0.01
-RATE_STEPS = (1.0, 0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.6, 0.5, 0.4, 0.3)
+RATE_STEPS = (1.0, 0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1)
 #: The transports measured, by report key: the port name the root resolves.
 TRANSPORT_PORTS = {"pty": "sim", "inprocess": "inprocess"}
 #: Target of the sustained rate's ratio to the wire ceiling, by transport.
