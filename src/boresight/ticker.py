@@ -7,7 +7,7 @@ the rest, because a sleep ends late: it measures by how much, sleep by sleep
 lateness needs (its median plus 20 us, 30-300 us), at most ``spin_s``. The
 median, not a high quantile: a tick a few tens of us late harms nothing, while
 the spin costs CPU on every tick (measured at 500 Hz on the virtual bus, the
-95th percentile cost 75 us more per tick for no better jitter p99, which
+95th percentile cost 75-95 us more per tick for no better jitter p99, which
 preemption sets, not the spin). The thread running the loop gets a timer slack
 of 1 ns, so the kernel does not pad its sleeps by 50 us
 (:func:`~boresight.host_latency.precise_timer_slack`).
