@@ -6,17 +6,21 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from boresight import config
 from boresight.errors import UnreachableTarget
 from boresight.planning import (
+    MAX_MOVE_TICKS,
     MoveOptions,
     checked_tick_samples,
     plan_move_under,
+    tick_count,
     tick_times_s,
 )
 from boresight.trajectory import plan_move
-from boresight.unit import motion_limits_from_settings, pantilt_from_settings
+from boresight.unit import codec_from_settings, motion_limits_from_settings, pantilt_from_settings
 
 SETTINGS = config.load()
 PANTILT = pantilt_from_settings(SETTINGS)
@@ -74,3 +78,67 @@ def test_checked_tick_samples_are_the_samples_at_the_tick_times_or_refused():
     beyond = plan_move_under(LIMITS, PANTILT, np.zeros(2), np.radians([0.0, 89.0]))
     with pytest.raises(UnreachableTarget, match="tilt"):
         checked_tick_samples(beyond, 100.0, PANTILT)
+
+
+CODEC = codec_from_settings(SETTINGS)
+LOWER_RAD = np.array([PANTILT.pan_limits[0], PANTILT.tilt_limits[0]])
+UPPER_RAD = np.array([PANTILT.pan_limits[1], PANTILT.tilt_limits[1]])
+
+
+@st.composite
+def _on_a_limit(draw):
+    """(start, goal) (2,) rad inside the limits with a joint on a limit at both ends, or
+    at one (the other joint anywhere)."""
+    joint = draw(st.sampled_from((0, 1)))
+    limit = draw(st.sampled_from((LOWER_RAD, UPPER_RAD)))[joint]
+    ends = []
+    for _ in range(2):
+        angles = np.array([draw(st.floats(float(lo), float(hi)))
+                           for lo, hi in zip(LOWER_RAD, UPPER_RAD, strict=True)])
+        angles[joint] = limit
+        ends.append(angles)
+    if draw(st.booleans()):
+        ends[1][joint] = draw(st.floats(float(LOWER_RAD[joint]), float(UPPER_RAD[joint])))
+    return ends
+
+
+@settings(max_examples=300, deadline=None)
+@given(_on_a_limit(), st.sampled_from(("trapezoid", "minimum_jerk")),
+       st.sampled_from((None, 0.3, 2.0)), st.sampled_from((50.0, 100.0, 333.0)))
+def test_a_move_along_a_joint_limit_streams_to_its_end(ends, profile, duration_s, rate_hz):
+    # Issue 15 item 9: the SLERP about the pan axis keeps the tilt on its limit up to
+    # rounding; every sample the loop sends must be one the driver's codec takes.
+    start, goal = ends
+    move = plan_move_under(LIMITS, PANTILT, start, goal,
+                           MoveOptions(profile=profile, duration_s=duration_s))
+    samples = checked_tick_samples(move, rate_hz, PANTILT)
+    assert np.all((samples >= LOWER_RAD) & (samples <= UPPER_RAD))
+    ticks = CODEC.goal_ticks(samples)
+    assert np.all((ticks >= CODEC.min_ticks) & (ticks <= CODEC.max_ticks))
+    np.testing.assert_array_equal(samples[-1], goal)
+
+
+def test_a_sample_beyond_the_rounding_is_refused_not_clipped():
+    class Past:
+        duration_s = 0.05
+        goal_rad = np.array([0.0, PANTILT.tilt_limits[0] - 1e-5])
+
+        def sample(self, t_s):
+            return np.broadcast_to(self.goal_rad, np.shape(t_s) + (2,))
+
+    with pytest.raises(UnreachableTarget, match="tilt"):
+        checked_tick_samples(Past(), 100.0, PANTILT)
+
+
+@pytest.mark.parametrize("duration_s", [MAX_MOVE_TICKS / 100.0 + 0.02, 1e12, math.inf, math.nan])
+def test_a_move_longer_than_the_tick_limit_is_refused_before_it_is_sampled(duration_s):
+    class Long:
+        goal_rad = np.zeros(2)
+
+        def sample(self, t_s):  # pragma: no cover - must not be called
+            raise AssertionError("sampled")
+
+    Long.duration_s = duration_s
+    with pytest.raises(UnreachableTarget, match=f"more than the {MAX_MOVE_TICKS} ticks"):
+        checked_tick_samples(Long(), 100.0, PANTILT)
+    assert tick_count(MAX_MOVE_TICKS / 100.0, 100.0) == MAX_MOVE_TICKS

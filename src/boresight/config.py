@@ -15,21 +15,17 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from boresight import bounds, textio
+from boresight.bounds import quoted
 from boresight.codes import baud_register_for
 from boresight.errors import ConfigError
 from boresight.servo_models import ServoModel, model_by_name
 from boresight.trajectory import PROFILES
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on 3.10 only
-    import tomli as tomllib
 
 ENV_VAR = "BORESIGHT_CONFIG"
 TORQUE_POLICIES = ("hold", "release")
@@ -337,19 +333,11 @@ def load(path: str | os.PathLike | None = None) -> Settings:
     Raises
     ------
     ConfigError
-        Missing or unreadable file, bad TOML, or any invalid key or value.
+        Missing, unreadable or oversized file, not text, bad or too deeply nested
+        TOML (:func:`boresight.textio.load_toml`), or any invalid key or value.
     """
     resolved = resolve_path(path)
-    try:
-        with open(resolved, "rb") as file:
-            data = tomllib.load(file)
-    except FileNotFoundError:
-        raise ConfigError("config file not found", str(resolved)) from None
-    except OSError as error:
-        raise ConfigError(f"cannot read config file: {error.strerror}", str(resolved)) from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"invalid TOML: {error}", str(resolved)) from None
-    return from_dict(data, str(resolved))
+    return from_dict(textio.load_toml(resolved, "config file"), str(resolved))
 
 
 def from_dict(data: dict[str, Any], path: str = "<settings>") -> Settings:
@@ -408,7 +396,7 @@ class Table:
         self.path = path
         self.key = key
         if not isinstance(data, dict):
-            raise ConfigError(f"must be a table, got {data!r}", path, key or None)
+            raise ConfigError(f"must be a table, got {quoted(data)}", path, key or None)
         self.data = data
         self.used: set[str] = set()
 
@@ -431,13 +419,14 @@ class Table:
             raise self.error(key, "missing table")
         return Table(self.raw(key, {}), self.path, self.dotted(key))
 
-    def number(self, key: str, default: float | None = None, *, lo: float = -math.inf,
-               hi: float = math.inf, lo_open: bool = False) -> float:
+    def number(self, key: str, default: float | None = None, *,
+               lo: float = -bounds.MAX_MAGNITUDE, hi: float = bounds.MAX_MAGNITUDE,
+               lo_open: bool = False) -> float:
         value = self.raw(key, default)
         if value is None:
             raise self.error(key, "missing value")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(key, f"must be a number, got {value!r}")
+            raise self.error(key, f"must be a number, got {quoted(value)}")
         value = float(value)
         too_low = value <= lo if lo_open else value < lo
         if not math.isfinite(value) or too_low or value > hi:
@@ -451,7 +440,7 @@ class Table:
         if value is None:
             raise self.error(key, "missing value")
         if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"must be an integer, got {value!r}")
+            raise self.error(key, f"must be an integer, got {quoted(value)}")
         if (lo is not None and value < lo) or (hi is not None and value > hi):
             raise self.error(key, f"must be in [{lo}, {hi}], got {value!r}")
         return value
@@ -459,19 +448,19 @@ class Table:
     def choice(self, key: str, default: str, choices: tuple[str, ...]) -> str:
         value = self.raw(key, default)
         if value not in choices:
-            raise self.error(key, f"must be one of {', '.join(choices)}, got {value!r}")
+            raise self.error(key, f"must be one of {', '.join(choices)}, got {quoted(value)}")
         return value
 
     def boolean(self, key: str, default: bool) -> bool:
         value = self.raw(key, default)
         if not isinstance(value, bool):
-            raise self.error(key, f"must be true or false, got {value!r}")
+            raise self.error(key, f"must be true or false, got {quoted(value)}")
         return value
 
     def string(self, key: str, default: str | None = None) -> str:
         value = self.raw(key, default)
         if not isinstance(value, str) or not value:
-            raise self.error(key, f"must be a non-empty string, got {value!r}")
+            raise self.error(key, f"must be a non-empty string, got {quoted(value)}")
         return value
 
     def vector3(self, key: str, default: tuple[float, float, float]) -> tuple[float, ...]:
@@ -479,21 +468,25 @@ class Table:
 
     def vector(self, key: str, length: int, default: tuple[float, ...] | None = None,
                value: Any = None) -> tuple[float, ...]:
-        """``length`` finite numbers at ``key`` (or the given ``value``, e.g. a list item)."""
+        """``length`` finite numbers at ``key`` (or the given ``value``, e.g. a list item),
+        each within +-:data:`~boresight.bounds.MAX_MAGNITUDE`."""
         if value is None:
             value = self.raw(key, default)
         ok = isinstance(value, (list, tuple)) and len(value) == length and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
             for v in value)
         if not ok:
-            raise self.error(key, f"must be {length} finite numbers, got {value!r}")
+            raise self.error(key, f"must be {length} finite numbers, got {quoted(value)}")
+        if any(abs(v) > bounds.MAX_MAGNITUDE for v in value):
+            raise self.error(key, f"must be {length} numbers within +-{bounds.MAX_MAGNITUDE:g}, "
+                                  f"got {quoted(value)}")
         return tuple(float(v) for v in value)
 
     def done(self) -> None:
         """Raise on the first key nobody asked for."""
         for key in self.data:
             if key not in self.used:
-                raise self.error(key, f"unknown key (value {self.data[key]!r})")
+                raise self.error(key, f"unknown key (value {quoted(self.data[key])})")
 
 
 def _mount(t: Table) -> MountSettings:
@@ -526,7 +519,7 @@ def _joint(t: Table, name: str) -> JointSettings:
     if direction not in (1, -1):
         raise t.error("direction", f"must be 1 or -1, got {direction!r}")
     speed_deg_s = t.number("max_speed_deg_s", math.degrees(model.no_load_speed_rad_s),
-                           lo=0.0, lo_open=True, hi=10_000.0)
+                           lo=bounds.SPEED_DEG_S[0], hi=bounds.SPEED_DEG_S[1])
     settings = JointSettings(
         name=name,
         servo_id=t.integer("id", lo=0, hi=252),
@@ -537,7 +530,8 @@ def _joint(t: Table, name: str) -> JointSettings:
         direction=direction,
         max_speed_rad_s=math.radians(speed_deg_s),
         max_accel_rad_s2=math.radians(
-            t.number("max_accel_deg_s2", 1440.0, lo=0.0, lo_open=True, hi=1e6)),
+            t.number("max_accel_deg_s2", 1440.0, lo=bounds.ACCEL_DEG_S2[0],
+                     hi=bounds.ACCEL_DEG_S2[1])),
     )
     t.done()
     return settings
@@ -567,9 +561,10 @@ def _motion(t: Table) -> MotionSettings:
     settings = MotionSettings(
         profile=t.choice("profile", d.profile, PROFILES),
         speed_rad_s=math.radians(t.number("speed_deg_s", math.degrees(d.speed_rad_s),
-                                          lo=0.0, lo_open=True, hi=10_000.0)),
+                                          lo=bounds.SPEED_DEG_S[0], hi=bounds.SPEED_DEG_S[1])),
         accel_rad_s2=math.radians(t.number("accel_deg_s2", math.degrees(d.accel_rad_s2),
-                                           lo=0.0, lo_open=True, hi=1e6)),
+                                           lo=bounds.ACCEL_DEG_S2[0],
+                                           hi=bounds.ACCEL_DEG_S2[1])),
     )
     t.done()
     return settings
@@ -602,7 +597,7 @@ def _sim_servo(t: Table) -> SimServoSettings:
         item_name = key.replace("_", " ")
         if item_name not in model.control_table:
             raise t.error(key, f"not a control-table item of {model.name} "
-                               f"(value {t.data[key]!r})")
+                               f"(value {quoted(t.data[key])})")
         registers[item_name] = t.integer(key)
     t.done()
     return SimServoSettings(servo_id, model, firmware, position, registers, faults)
@@ -613,7 +608,7 @@ def _faults(t: Table) -> FaultSettings:
     silent = t.raw("silent_ids", [])
     if not (isinstance(silent, list) and all(isinstance(i, int) and not isinstance(i, bool)
                                              for i in silent)):
-        raise t.error("silent_ids", f"must be a list of servo ids, got {silent!r}")
+        raise t.error("silent_ids", f"must be a list of servo ids, got {quoted(silent)}")
     settings = FaultSettings(
         drop_fraction=t.number("drop_fraction", d.drop_fraction, lo=0.0, hi=1.0),
         corrupt_fraction=t.number("corrupt_fraction", d.corrupt_fraction, lo=0.0, hi=1.0),
@@ -645,7 +640,7 @@ def _sim(t: Table, pan: JointSettings, tilt: JointSettings, bus: BusSettings) ->
         servos = tuple(_sim_servo(Table(entry, t.path, f"{t.dotted('servos')}[{i}]"))
                        for i, entry in enumerate(servo_entries))
     else:
-        raise t.error("servos", f"must be a non-empty array of tables, got {servo_entries!r}")
+        raise t.error("servos", f"must be a non-empty array of tables, got {quoted(servo_entries)}")
     ids = [s.servo_id for s in servos]
     if len(set(ids)) != len(ids):
         raise t.error("servos", f"duplicate servo ids in {ids}")

@@ -43,7 +43,7 @@ from boresight.planning import (
     MoveOptions,
     checked_tick_samples,
     plan_move_under,
-    tick_times_s,
+    tick_count,
 )
 from boresight.telemetry import TickLog, TickRecord
 from boresight.ticker import DEFAULT_SPIN_S, LoopStats, Ticker, TickerMark
@@ -272,7 +272,7 @@ class Controller:
         """Keep the standing goal for ``duration_s`` (s; whole ticks, at least one),
         reading back as configured: the next primitive starts ``duration_s`` after
         the dwell's first tick, as a move of that duration would."""
-        last = len(tick_times_s(duration_s, self.ticker.rate_hz)) - 1
+        last = tick_count(duration_s, self.ticker.rate_hz) - 1
 
         def step() -> bool:
             self._tick()

@@ -26,8 +26,9 @@ Solving the look-at (:meth:`PanTilt.solve`) is closed form. With the target
    (and, only when ``b_x < 0``, the second root ``-h``).
 
 Each branch is then moved by multiples of 2 pi into the joint limits nearest
-``near``; of the branches inside the limits with a positive range the one
-nearest ``near`` wins.
+``near``; of the branches inside the limits with a range above
+:data:`MIN_RANGE_M` the one nearest ``near`` wins (a target at the boresight
+origin itself gives no direction to point along).
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ TWO_PI = 2.0 * math.pi
 #: Joint angles this far outside a limit (rounding) still count as inside, rad;
 #: results are clipped into the limits.
 LIMIT_TOL_RAD = 1e-12
+#: A target nearer the boresight origin than this, m, is degenerate: no ray points at it.
+MIN_RANGE_M = 1e-6
 #: Targets per block in the batch solver: the temporaries of one block stay in
 #: the CPU cache, which is most of the solver's speed.
 SOLVE_BLOCK = 16384
@@ -478,7 +481,7 @@ class PanTilt:
         for pan, tilt, range_m in self._branches(px, py, pz, near_pan, ops, offsets, True):
             pan, pan_ok = self._into_limits(pan, self.pan_limits, pan_wraps, near_pan, ops)
             tilt, tilt_ok = self._into_limits(tilt, self.tilt_limits, tilt_wraps, near_tilt, ops)
-            candidates.append((pan, tilt, pan_ok & tilt_ok & (range_m > 0.0)))
+            candidates.append((pan, tilt, pan_ok & tilt_ok & (range_m > MIN_RANGE_M)))
         if (len(candidates) == 1 and self._small_limits
                 and max(ops.peak(near_pan), ops.peak(near_tilt)) < _NEAR_BOUND):
             # One branch left: the nearest wherever it is valid (its cost cannot overflow).
@@ -589,7 +592,8 @@ class PanTilt:
             joint and by how much, or too close for the offsets (the ray cannot
             pass through it), saying by how much in metres.
         GeometryError
-            A non-finite target or ``near``.
+            A non-finite target or ``near``, or (without ``clamp``) a target within
+            :data:`MIN_RANGE_M` of the boresight origin.
         """
         if not clamp:
             reachable = self._solve_reachable_one(target, near)
@@ -710,20 +714,27 @@ class PanTilt:
         above, below = offset - span, TWO_PI - offset
         return (above, hi + above, hi) if above <= below else (below, lo - below, lo)
 
-    def _unreachable(self, target: np.ndarray, near, index) -> UnreachableTarget:
-        """The error for one target that no branch reaches inside the limits."""
+    def _unreachable(self, target: np.ndarray, near,
+                     index) -> UnreachableTarget | GeometryError:
+        """The error for one target that no branch reaches inside the limits (or that
+        lies at the boresight origin)."""
         label = (f"target{list(index)} " if index else "target ") + \
             "[" + ", ".join(f"{v:g}" for v in target.tolist()) + "] m"
         x, y, z = self._to_mount(target).tolist()
         _, _, a, b = self._scalar_constants
         best = None
+        at_origin = False
         near_pan = 0.0 if near is None else float(near[0])
         for pan, tilt, range_m in self._branches(x, y, z, near_pan, _ScalarOps, (a, b)):
-            if range_m > 0.0:
+            at_origin = at_origin or abs(range_m) <= MIN_RANGE_M
+            if range_m > MIN_RANGE_M:
                 excesses = (self._excess(pan, self.pan_limits),
                             self._excess(tilt, self.tilt_limits))
                 if best is None or sum(e[0] for e in excesses) < sum(e[0] for e in best):
                     best = excesses
+        if best is None and at_origin:
+            return GeometryError(f"{label} is at the boresight origin (within {MIN_RANGE_M:g} "
+                                 f"m of it): no direction to point along")
         if best is None:
             return self._too_close(x, y, z, label)
         parts = [f"{name} would need {math.degrees(needed):.3f} deg, "

@@ -12,13 +12,14 @@ rotation-minimizing frames).
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from boresight import geometry
+from boresight import bounds, geometry, textio
 from boresight.errors import ConfigError, GeometryError
 
 #: How a rail path orients its frames: the names a script's ``frames`` key takes.
@@ -143,7 +144,8 @@ def read_points_csv(path: str | Path) -> np.ndarray:
     """Waypoints from a CSV file: three columns x, y, z in metres, one point a row.
 
     A first row that is not numeric is a header and is skipped; blank lines and
-    lines starting with ``#`` are ignored.
+    lines starting with ``#`` are ignored. The file is read through
+    :func:`boresight.textio.read_text` (UTF-8, a byte-order mark dropped).
 
     Returns
     -------
@@ -152,17 +154,17 @@ def read_points_csv(path: str | Path) -> np.ndarray:
     Raises
     ------
     ConfigError
-        Missing file, a row without exactly 3 finite numbers (naming the line),
+        Missing, unreadable, oversized or binary file, a line longer than
+        :data:`~boresight.bounds.MAX_LINE_CHARS`, a row without exactly 3 finite
+        numbers within +-:data:`~boresight.bounds.MAX_MAGNITUDE` (naming the line),
         or fewer than 2 points.
     """
-    try:
-        with open(path, newline="") as file:
-            rows = [(number, row) for number, row in enumerate(csv.reader(file), start=1)
-                    if row and "".join(row).strip() and not row[0].lstrip().startswith("#")]
-    except FileNotFoundError:
-        raise ConfigError("points file not found", str(path)) from None
-    except OSError as error:
-        raise ConfigError(f"cannot read points file: {error.strerror}", str(path)) from None
+    name = str(path)
+    text = textio.read_text(path, "points file", encoding="utf-8-sig")
+    textio.check_line_lengths(text, name)
+    rows = [(number, row) for number, row in
+            enumerate(csv.reader(io.StringIO(text, newline="")), start=1)
+            if row and "".join(row).strip() and not row[0].lstrip().startswith("#")]
     points = []
     for index, (number, row) in enumerate(rows):
         try:
@@ -171,12 +173,12 @@ def read_points_csv(path: str | Path) -> np.ndarray:
             if index == 0:
                 continue  # header
             point = []
-        if len(point) != 3 or not all(math.isfinite(v) for v in point):
-            raise ConfigError(f"line {number}: must be 3 finite numbers x, y, z (m), got {row}",
-                              str(path))
+        if len(point) != 3 or not all(abs(v) <= bounds.MAX_MAGNITUDE for v in point):
+            raise ConfigError(f"line {number}: must be 3 finite numbers x, y, z (m) within "
+                              f"+-{bounds.MAX_MAGNITUDE:g}, got {bounds.quoted(row)}", name)
         points.append(point)
     if len(points) < 2:
-        raise ConfigError(f"needs at least 2 points, got {len(points)}", str(path))
+        raise ConfigError(f"needs at least 2 points, got {len(points)}", name)
     return np.array(points, dtype=float)
 
 

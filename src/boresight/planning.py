@@ -5,6 +5,13 @@ planned under (:class:`MotionLimits`, built from the settings by the composition
 root), how one move is shaped (:class:`MoveOptions`, None meaning the default),
 :func:`plan_move_under` and the samples a move sends at the tick
 (:func:`tick_times_s`, :func:`checked_tick_samples`).
+
+A move streams at most :data:`MAX_MOVE_TICKS` ticks: a plan longer than that (a
+speed or acceleration limit near the bottom of its range over a long way) is
+refused before it is sampled. The samples a move sends lie inside the joint
+limits exactly: one past a limit by no more than the trajectory's rounding
+(:data:`~boresight.trajectory.PATH_TOL_RAD`) is put on the limit, so a move that
+runs along a limit streams it to the end.
 """
 
 from __future__ import annotations
@@ -16,6 +23,11 @@ from typing import Any, Protocol
 import numpy as np
 
 from boresight import trajectory
+from boresight.errors import UnreachableTarget
+
+#: The most ticks one move (or one scripted path) streams: 2.8 h at 100 Hz. Its samples
+#: are computed and checked before the first is sent (about 200 MB at the limit).
+MAX_MOVE_TICKS = 1_000_000
 
 
 class MoveLike(Protocol):
@@ -111,24 +123,57 @@ def plan_move_under(limits: MotionLimits, pantilt, start_rad, goal_rad,
         start_velocity_rad_s=start_velocity_rad_s)
 
 
+def tick_count(duration_s: float, rate_hz: float) -> int:
+    """How many ticks at ``rate_hz`` (Hz) stream a motion of ``duration_s`` (s): at least one."""
+    return max(1, math.ceil(duration_s * rate_hz - 1e-9))
+
+
 def tick_times_s(duration_s: float, rate_hz: float) -> np.ndarray:
     """The move times the loop samples, s, shape (ticks,): one tick ahead of each
     tick at ``rate_hz`` (Hz), the last exactly ``duration_s``."""
-    count = max(1, math.ceil(duration_s * rate_hz - 1e-9))
+    count = tick_count(duration_s, rate_hz)
     times_s = np.arange(1, count + 1) / rate_hz
     times_s[-1] = duration_s
     return times_s
+
+
+def check_tick_count(duration_s: float, rate_hz: float, what: str = "the move") -> int:
+    """The ticks of a motion of ``duration_s`` (s) at ``rate_hz`` (Hz), if at most
+    :data:`MAX_MOVE_TICKS`.
+
+    Raises
+    ------
+    UnreachableTarget
+        ``duration_s`` is not finite or streams more ticks (naming the limit).
+    """
+    if not (math.isfinite(duration_s) and duration_s * rate_hz <= MAX_MOVE_TICKS):
+        raise UnreachableTarget(
+            f"{what} would take {duration_s:.6g} s, {duration_s * rate_hz:.6g} ticks at "
+            f"{rate_hz:g} Hz: more than the {MAX_MOVE_TICKS} ticks a motion may stream "
+            f"({MAX_MOVE_TICKS / rate_hz:.0f} s); raise the speed or acceleration limit, or "
+            f"split it")
+    return tick_count(duration_s, rate_hz)
 
 
 def checked_tick_samples(move: MoveLike, rate_hz: float, pantilt) -> np.ndarray:
     """The samples the loop sends for ``move`` at ``rate_hz`` (Hz), (ticks, 2) rad,
     after checking them against ``pantilt``'s joint limits.
 
+    A sample past a limit by no more than the trajectory's rounding
+    (:data:`~boresight.trajectory.PATH_TOL_RAD`) is put on the limit.
+
     Raises
     ------
     UnreachableTarget
-        A sample is outside the joint limits.
+        A sample is outside the joint limits, or the move streams more than
+        :data:`MAX_MOVE_TICKS` ticks (nothing is sampled then).
     """
+    check_tick_count(move.duration_s, rate_hz)
     samples_rad = np.asarray(move.sample(tick_times_s(move.duration_s, rate_hz)), dtype=float)
+    lower = np.array([pantilt.pan_limits[0], pantilt.tilt_limits[0]])
+    upper = np.array([pantilt.pan_limits[1], pantilt.tilt_limits[1]])
+    rounding = ((samples_rad >= lower - trajectory.PATH_TOL_RAD)
+                & (samples_rad <= upper + trajectory.PATH_TOL_RAD))
+    samples_rad = np.where(rounding, np.clip(samples_rad, lower, upper), samples_rad)
     pantilt.check_limits(samples_rad)
     return samples_rad

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from boresight import textio
+from boresight.bounds import quoted
 from boresight.errors import BoresightError
 
 COLUMNS = ("t_s", "pan_cmd_rad", "tilt_cmd_rad", "pan_goal_ticks", "tilt_goal_ticks",
@@ -140,23 +142,24 @@ def read_tick_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
     Raises
     ------
     BoresightError
-        The file is unreadable, its header is not :data:`COLUMNS`, or a cell is
-        not a number; the message names the file (and the line).
+        The file is unreadable or not text (a :class:`~boresight.errors.ConfigError`,
+        :func:`boresight.textio.read_text`), its header is not :data:`COLUMNS`, a
+        row is short (a truncated log) or a cell is not a number; the message names
+        the file (and the line).
     """
     name = os.fspath(path)
-    try:
-        with open(path, newline="", encoding="utf-8") as file:
-            rows = list(csv.reader(file))
-    except OSError as error:
-        raise BoresightError(f"{name}: cannot read tick log: {error.strerror}") from None
+    text = textio.read_text(path, "tick log", max_bytes=None)
+    textio.check_line_lengths(text, name)
+    rows = list(csv.reader(io.StringIO(text, newline="")))
     if not rows or tuple(rows[0]) != COLUMNS:
         raise BoresightError(f"{name}: not a boresight tick log (header "
-                             f"{rows[0] if rows else 'missing'!r})")
+                             f"{quoted(rows[0]) if rows else repr('missing')})")
     body = []
     for line, row in enumerate(rows[1:], start=2):
         if len(row) != len(COLUMNS):
+            cut = " (the log is cut short?)" if line == len(rows) else ""
             raise BoresightError(f"{name}: line {line}: bad tick-log row: {len(row)} cells, "
-                                 f"want {len(COLUMNS)}")
+                                 f"want {len(COLUMNS)}{cut}")
         try:
             body.append([float(cell) if cell else np.nan for cell in row])
         except ValueError as error:

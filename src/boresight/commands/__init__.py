@@ -10,23 +10,49 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from typing import Any
 
-from boresight import config
+from boresight import bounds, config
+from boresight.bounds import quoted
 
 #: Exit code of a verb whose move did not settle within the timeout.
 EXIT_NOT_SETTLED = 1
 
 
 def finite_float(text: str) -> float:
-    """argparse type: a finite float (NaN and inf are usage errors)."""
+    """argparse type: a finite float within +-:data:`~boresight.bounds.MAX_MAGNITUDE`
+    (NaN, inf and beyond are usage errors)."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        raise argparse.ArgumentTypeError(f"not a number: {quoted(text)}") from None
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    if abs(value) > bounds.MAX_MAGNITUDE:
+        raise argparse.ArgumentTypeError(f"must be within +-{bounds.MAX_MAGNITUDE:g}, "
+                                         f"got {text!r}")
     return value
+
+
+def float_in(limits: tuple[float, float], unit: str) -> Callable[[str], float]:
+    """argparse type: a finite float within ``limits`` (both included, in ``unit``)."""
+    def parse(text: str) -> float:
+        value = finite_float(text)
+        if not limits[0] <= value <= limits[1]:
+            raise argparse.ArgumentTypeError(
+                f"must be in [{limits[0]:g}, {limits[1]:g}] {unit}, got {text!r}")
+        return value
+
+    return parse
+
+
+def port_name(text: str) -> str:
+    """argparse type: a port name, not empty (leave ``--port`` out for ``bus.port``)."""
+    if not text:
+        raise argparse.ArgumentTypeError("must not be empty (leave --port out for the "
+                                         "config's bus.port)")
+    return text
 
 
 def load_settings(args: argparse.Namespace) -> config.Settings:
@@ -42,7 +68,7 @@ def emit(args: argparse.Namespace, data: dict[str, Any], text: str) -> None:
 def unit_options() -> argparse.ArgumentParser:
     """A parent parser with ``--port`` and ``--log``, for the verbs that move the unit."""
     parser = argparse.ArgumentParser(add_help=False)
-    parser.add_argument("--port", metavar="P",
+    parser.add_argument("--port", metavar="P", type=port_name,
                         help="serial port, or 'sim' for the virtual bus (default: bus.port)")
     parser.add_argument("--log", metavar="F.csv", help="write one CSV row per controller tick")
     return parser

@@ -22,10 +22,11 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
-from boresight import geometry
+from boresight import bounds, geometry
 from boresight.commands import (
     emit,
     finite_float,
+    float_in,
     load_settings,
     report_not_settled,
     unit_options,
@@ -42,7 +43,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     """Add the ``aim``, ``home`` and ``track`` verbs."""
     unit = unit_options()
     shape = argparse.ArgumentParser(add_help=False)
-    shape.add_argument("--speed", type=finite_float, metavar="DEG_S",
+    shape.add_argument("--speed", type=float_in(bounds.SPEED_DEG_S, "deg/s"), metavar="DEG_S",
                        help="boresight angular speed limit, deg/s (default: motion.speed_deg_s)")
     shape.add_argument("--profile", choices=PROFILES,
                        help="time scaling of the move (default: motion.profile)")
@@ -60,7 +61,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                      help="aim at joint angles instead: pan, deg (default: keep)")
     aim.add_argument("--tilt", type=finite_float, metavar="DEG",
                      help="aim at joint angles instead: tilt, deg (default: keep)")
-    aim.add_argument("--duration", type=finite_float, metavar="S",
+    aim.add_argument("--duration", type=float_in(bounds.DURATION_S, "s"), metavar="S",
                      help="move in this many seconds instead of at the speed limit")
     aim.set_defaults(func=run_aim)
 
@@ -85,9 +86,6 @@ def run_aim(args: argparse.Namespace) -> int:
         raise _usage("aim: give either X Y Z or --pan/--tilt, not both")
     if not joint_aim and any(v is None for v in point):
         raise _usage("aim: needs a target X Y Z (m) or --pan/--tilt DEG")
-    if args.duration is not None and args.duration <= 0:
-        raise _usage(f"aim: --duration must be > 0 s, got {args.duration:g}")
-    _check_speed(args)
 
     def aim(controller: Controller) -> SettleResult:
         options = {"profile": args.profile, "speed_rad_s": _speed_rad_s(args),
@@ -106,7 +104,6 @@ def run_aim(args: argparse.Namespace) -> int:
 
 def run_home(args: argparse.Namespace) -> int:
     """``boresight home``."""
-    _check_speed(args)
     return _with_controller(args, lambda controller: controller.move_to(
         np.zeros(2), profile=args.profile, speed_rad_s=_speed_rad_s(args)))
 
@@ -114,7 +111,6 @@ def run_home(args: argparse.Namespace) -> int:
 def run_track(args: argparse.Namespace) -> int:
     """``boresight track``: targets from stdin until EOF, or from UDP datagrams until
     an empty one."""
-    _check_speed(args)
     with contextlib.ExitStack() as stack:
         if args.udp is None:
             lines, source = sys.stdin, "stdin"
@@ -251,11 +247,6 @@ def _to_world(pantilt: PanTilt, frame: str, point: np.ndarray) -> np.ndarray:
 
 def _speed_rad_s(args: argparse.Namespace) -> float | None:
     return None if args.speed is None else math.radians(args.speed)
-
-
-def _check_speed(args: argparse.Namespace) -> None:
-    if args.speed is not None and args.speed <= 0:
-        raise _usage(f"{args.verb}: --speed must be > 0 deg/s, got {args.speed:g}")
 
 
 def _usage(message: str) -> UsageError:

@@ -11,7 +11,7 @@ import math
 
 from boresight import dynamixel
 from boresight.codes import MAX_ID
-from boresight.commands import emit, load_settings
+from boresight.commands import emit, load_settings, port_name
 from boresight.errors import BusTimeout
 from boresight.unit import bus_from_settings, driver_from_settings
 
@@ -39,7 +39,7 @@ def _servo_id(text: str) -> int:
 def register(subparsers, common: argparse.ArgumentParser) -> None:
     """Add ``scan``, ``status``, ``torque`` and ``reboot``."""
     port = argparse.ArgumentParser(add_help=False)
-    port.add_argument("--port", metavar="P",
+    port.add_argument("--port", metavar="P", type=port_name,
                       help="serial device, or sim for the virtual bus (default: bus.port)")
 
     scan = subparsers.add_parser("scan", parents=[common, port],

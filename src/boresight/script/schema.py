@@ -6,36 +6,39 @@ every error is one line naming the file, the step and the key
 (``survey.toml: steps[6].look_at: must be 3 finite numbers, got [1, 2]``).
 Angles become radians here; nothing is solved or planned
 (:mod:`boresight.script.planner` does that).
+
+A script expands (its repeats unrolled) to at most :data:`MAX_STEPS` steps, with
+repeats nested at most :data:`MAX_REPEAT_DEPTH` deep; beyond either it is refused
+as it loads, before anything is planned.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from boresight import config, paths
+from boresight import bounds, config, paths, textio
+from boresight.bounds import quoted
 from boresight.config import Table
 from boresight.errors import ConfigError
 from boresight.planning import MoveOptions
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on 3.10 only
-    import tomli as tomllib
 
 #: The keys that make a step, one per step.
 STEP_KINDS = ("look_at", "pan_tilt_deg", "dwell_s", "path", "repeat")
 CURVES = ("circle", "line", "polyline")
 PATH_MODES = ("look_at", "rail")
 RAIL_KEYS = ("frames", "look_in_frame")
-MAX_DURATION_S = 86_400.0
+MAX_DURATION_S = bounds.DURATION_S[1]
 MAX_REPEAT = 10_000
+#: The most steps a script expands to, repeats unrolled.
+MAX_STEPS = 10_000
+#: The deepest repeats go inside each other.
+MAX_REPEAT_DEPTH = 8
 #: Default length of the speed ramps at each end of a path, s.
 DEFAULT_RAMP_S = 0.5
 
@@ -172,19 +175,12 @@ def load(path: str | os.PathLike) -> Script:
     Raises
     ------
     ConfigError
-        Missing or unreadable file, bad TOML, or any invalid step or key.
+        Missing, unreadable or oversized file, not text, bad or too deeply nested
+        TOML (:func:`boresight.textio.load_toml`), any invalid step or key, or more
+        steps than :data:`MAX_STEPS`.
     """
     name = os.fspath(path)
-    try:
-        with open(path, "rb") as file:
-            data = tomllib.load(file)
-    except FileNotFoundError:
-        raise ConfigError("script file not found", name) from None
-    except OSError as error:
-        raise ConfigError(f"cannot read script file: {error.strerror}", name) from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"invalid TOML: {error}", name) from None
-    return from_dict(data, name, Path(path).parent)
+    return from_dict(textio.load_toml(path, "script file"), name, Path(path).parent)
 
 
 def from_dict(data: dict[str, Any], path: str = "<script>",
@@ -194,25 +190,35 @@ def from_dict(data: dict[str, Any], path: str = "<script>",
     root = Table(data, path, "")
     description = root.raw("description", "")
     if not isinstance(description, str):
-        raise root.error("description", f"must be a string, got {description!r}")
+        raise root.error("description", f"must be a string, got {quoted(description)}")
     defaults_table = root.table("defaults")
     defaults = _move_options(defaults_table, allow_duration=False)
     defaults_table.done()
-    steps = _steps(root, "steps", Path(base_dir))
+    steps = _steps(root, "steps", Path(base_dir), 0)
     root.done()
+    count = expanded_steps(steps)
+    if count > MAX_STEPS:
+        raise ConfigError(f"expands to {count} steps (repeats unrolled), more than the "
+                          f"{MAX_STEPS} a script may have", path, "steps")
     return Script(path, description, defaults, steps)
 
 
-def _steps(parent: Table, key: str, base_dir: Path) -> tuple[Step, ...]:
+def expanded_steps(steps: tuple[Step, ...]) -> int:
+    """How many steps ``steps`` run, repeats unrolled."""
+    return sum(step.count * expanded_steps(step.steps) if isinstance(step, RepeatStep) else 1
+               for step in steps)
+
+
+def _steps(parent: Table, key: str, base_dir: Path, depth: int) -> tuple[Step, ...]:
     entries = parent.raw(key)
     if not (isinstance(entries, list) and entries and all(isinstance(e, dict) for e in entries)):
         raise parent.error(key, f"must be a non-empty array of tables ([[{parent.dotted(key)}]]),"
-                                f" got {entries!r}")
-    return tuple(_step(Table(entry, parent.path, f"{parent.dotted(key)}[{i}]"), base_dir)
+                                f" got {quoted(entries)}")
+    return tuple(_step(Table(entry, parent.path, f"{parent.dotted(key)}[{i}]"), base_dir, depth)
                  for i, entry in enumerate(entries))
 
 
-def _step(t: Table, base_dir: Path) -> Step:
+def _step(t: Table, base_dir: Path, depth: int) -> Step:
     kinds = [kind for kind in STEP_KINDS if t.has(kind)]
     if len(kinds) != 1:
         found = " and ".join(kinds) if kinds else f"none (keys: {', '.join(t.data) or 'none'})"
@@ -230,8 +236,11 @@ def _step(t: Table, base_dir: Path) -> Step:
     elif kind == "path":
         step = _path_step(t, base_dir)
     else:
+        if depth >= MAX_REPEAT_DEPTH:
+            raise t.error("repeat", f"repeats nested more than {MAX_REPEAT_DEPTH} deep (the "
+                                    f"limit)")
         step = RepeatStep(t.key, t.integer("repeat", lo=1, hi=MAX_REPEAT),
-                          _steps(t, "steps", base_dir))
+                          _steps(t, "steps", base_dir, depth + 1))
     t.done()
     return step
 
@@ -240,16 +249,16 @@ def _move_options(t: Table, allow_duration: bool = True) -> MoveOptions:
     if allow_duration and t.has("speed_deg_s") and t.has("duration_s"):
         raise t.error("duration_s", "give speed_deg_s or duration_s, not both")
 
-    def degrees(key: str, hi: float) -> float | None:
+    def degrees(key: str, limits: tuple[float, float]) -> float | None:
         if not t.has(key):
             return None
-        return math.radians(t.number(key, lo=0.0, lo_open=True, hi=hi))
+        return math.radians(t.number(key, lo=limits[0], hi=limits[1]))
 
     return MoveOptions(
         profile=t.choice("profile", None, config.PROFILES) if t.has("profile") else None,
-        speed_rad_s=degrees("speed_deg_s", 10_000.0),
-        accel_rad_s2=degrees("accel_deg_s2", 1e6),
-        duration_s=(t.number("duration_s", lo=0.0, lo_open=True, hi=MAX_DURATION_S)
+        speed_rad_s=degrees("speed_deg_s", bounds.SPEED_DEG_S),
+        accel_rad_s2=degrees("accel_deg_s2", bounds.ACCEL_DEG_S2),
+        duration_s=(t.number("duration_s", lo=bounds.DURATION_S[0], hi=bounds.DURATION_S[1])
                     if allow_duration and t.has("duration_s") else None),
     )
 
@@ -284,7 +293,7 @@ def _curve(t: Table, kind: str, base_dir: Path) -> paths.Circle | paths.Polyline
         entries = t.raw("points_m")
         if not (isinstance(entries, list) and len(entries) >= 2):
             raise t.error("points_m", f"must be a list of at least 2 points [x, y, z], "
-                                      f"got {entries!r}")
+                                      f"got {quoted(entries)}")
         points = np.array([t.vector(f"points_m[{i}]", 3, value=entry)
                            for i, entry in enumerate(entries)])
     else:
@@ -314,7 +323,7 @@ def _path_step(t: Table, base_dir: Path) -> PathStep:
     return PathStep(
         where=t.key,
         curve=_curve(t, kind, base_dir),
-        duration_s=t.number("duration_s", lo=0.0, lo_open=True, hi=MAX_DURATION_S),
+        duration_s=t.number("duration_s", lo=bounds.DURATION_S[0], hi=bounds.DURATION_S[1]),
         ramp_s=t.number("ramp_s", DEFAULT_RAMP_S, lo=0.0, hi=MAX_DURATION_S),
         mode=mode,
         frames=t.choice("frames", "frenet", paths.FRAME_METHODS),

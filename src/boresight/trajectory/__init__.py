@@ -21,7 +21,7 @@ sampled every tick. The parts, bottom up, one idea a module:
 Only :mod:`boresight.geometry` and :mod:`boresight.kinematics` are below it.
 """
 
-from boresight.trajectory.joint_path import ZENITH_CLEARANCE_RAD
+from boresight.trajectory.joint_path import PATH_TOL_RAD, ZENITH_CLEARANCE_RAD
 from boresight.trajectory.move import Move
 from boresight.trajectory.planner import (
     BLEND_ACCEL_SHARE,
@@ -41,6 +41,6 @@ from boresight.trajectory.scaling import (
 )
 
 __all__ = ["BLEND_ACCEL_SHARE", "BLEND_BELOW_RAD_S", "CHECK_LIMIT_SHARE",
-           "MINIMUM_JERK_PEAK_ACCEL", "MINIMUM_JERK_PEAK_SPEED", "PROFILES", "STEP_BELOW_RAD",
-           "ZENITH_CLEARANCE_RAD", "Move", "minimum_jerk", "plan_move", "trapezoid",
-           "trapezoid_ramp_for_duration", "trapezoid_timing"]
+           "MINIMUM_JERK_PEAK_ACCEL", "MINIMUM_JERK_PEAK_SPEED", "PATH_TOL_RAD", "PROFILES",
+           "STEP_BELOW_RAD", "ZENITH_CLEARANCE_RAD", "Move", "minimum_jerk", "plan_move",
+           "trapezoid", "trapezoid_ramp_for_duration", "trapezoid_timing"]
