@@ -10,6 +10,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from boresight.kinematics import PanTilt
 from boresight.tracking import ClippedMove, Tracker, polled
@@ -251,3 +253,30 @@ def test_polled_re_raises_what_the_source_raised():
             next(stream)
 
 
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.one_of(st.none(), st.integers(0, 9)), min_size=1, max_size=40),
+       st.lists(st.sampled_from((0.0, 0.0, 0.002, 0.02)), min_size=1, max_size=8))
+def test_after_the_stream_ends_the_tracker_finishes_on_its_last_target(items, planning_s):
+    # Issue 15 item 8: targets that arrive while others are planned (any order, the
+    # stream ending right after one) end on the last, and the result names it.
+    goals = {k: np.array([0.05 * k, -0.02 * k]) for k in range(10)}
+    delays = iter(planning_s * 50)
+
+    def plan_to(target, start_rad, start_velocity_rad_s):
+        time.sleep(next(delays, 0.0))
+        return JointLine(start_rad, goals[target], duration_s=0.03)
+
+    with Tracker(iter(items), plan_to, RATE_HZ, start_rad=np.zeros(2)) as tracker:
+        commands = []
+        while not tracker.finished and len(commands) < 10_000:
+            commands.append(tracker.command(len(commands)))
+    sent = [cmd for cmd in commands if cmd is not None]
+    targets = [item for item in items if item is not None]
+    assert tracker.finished and tracker.targets == len(targets)
+    if targets:
+        assert tracker.target == targets[-1]
+        np.testing.assert_allclose(sent[-1], goals[targets[-1]], atol=1e-15)
+    else:
+        assert tracker.target is None and not sent

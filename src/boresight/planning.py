@@ -137,9 +137,10 @@ def tick_times_s(duration_s: float, rate_hz: float) -> np.ndarray:
     return times_s
 
 
-def check_tick_count(duration_s: float, rate_hz: float, what: str = "the move") -> int:
+def check_tick_count(duration_s: float, rate_hz: float, what: str = "the move",
+                     hint: str = "a speed or acceleration limit too low?") -> int:
     """The ticks of a motion of ``duration_s`` (s) at ``rate_hz`` (Hz), if at most
-    :data:`MAX_MOVE_TICKS`.
+    :data:`MAX_MOVE_TICKS`; ``what`` and ``hint`` word the error.
 
     Raises
     ------
@@ -150,8 +151,7 @@ def check_tick_count(duration_s: float, rate_hz: float, what: str = "the move") 
         raise UnreachableTarget(
             f"{what} would take {duration_s:.6g} s, {duration_s * rate_hz:.6g} ticks at "
             f"{rate_hz:g} Hz: more than the {MAX_MOVE_TICKS} ticks a motion may stream "
-            f"({MAX_MOVE_TICKS / rate_hz:.0f} s); raise the speed or acceleration limit, or "
-            f"split it")
+            f"({MAX_MOVE_TICKS / rate_hz:.0f} s; {hint})")
     return tick_count(duration_s, rate_hz)
 
 

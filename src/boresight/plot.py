@@ -30,6 +30,34 @@ def require_matplotlib():
     return Figure
 
 
+def check_output(out_path: str | os.PathLike) -> None:
+    """Refuse an image path that cannot be written, before anything moves or is read.
+
+    Raises
+    ------
+    BoresightError
+        matplotlib missing, a format it does not write (from the extension; none
+        means PNG), or a path that cannot be opened for writing (no such folder,
+        permission denied, a folder there); the message names the path.
+    """
+    figure_class = require_matplotlib()
+    path = Path(out_path)
+    suffix = path.suffix[1:].lower()
+    formats = figure_class().canvas.get_supported_filetypes()
+    if suffix and suffix not in formats:
+        raise BoresightError(f"{path}: cannot write the plot: matplotlib writes no "
+                             f"'.{suffix}' (use {', '.join(f'.{f}' for f in sorted(formats))})")
+    existed = path.exists()
+    try:  # the one honest test: open it for writing (a new file is removed again)
+        with open(path, "ab" if existed else "xb"):
+            pass
+        if not existed:
+            path.unlink()
+    except OSError as error:
+        raise BoresightError(f"{path}: cannot write the plot: "
+                             f"{error.strerror or error}") from None
+
+
 def tracking_error_deg(log: dict[str, np.ndarray]) -> np.ndarray:
     """Present minus commanded angle on each tick with a read, degrees.
 
@@ -73,10 +101,12 @@ def plot_log(log_path: str | os.PathLike, out_path: str | os.PathLike,
     Raises
     ------
     BoresightError
-        matplotlib missing, an unreadable or empty log, or an image that
-        cannot be written (the message names the file).
+        matplotlib missing, an image path :func:`check_output` refuses, an
+        unreadable, binary, cut short or empty log, or an image that cannot be
+        written (the message names the file).
     """
     figure_class = require_matplotlib()
+    check_output(out_path)
     log = read_tick_log(log_path)
     if log["t_s"].size == 0:
         raise BoresightError(f"{os.fspath(log_path)}: the tick log has no ticks to plot")

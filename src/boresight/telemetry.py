@@ -19,6 +19,7 @@ tests.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import os
@@ -80,6 +81,9 @@ class TickLog:
     Rows are buffered and written to the OS at :meth:`flush`, at least once per
     ``flush_every`` rows, and on :meth:`close` (which ``with`` calls on every exit
     path, so a Ctrl-C or an error leaves a complete log of the ticks that ran).
+    A write the OS refuses (disk full) raises one :class:`BoresightError` from
+    :meth:`write` or :meth:`flush`, naming the file and the rows; the file is then
+    closed, keeping whatever reached it, and a later :meth:`close` does nothing.
     """
 
     def __init__(self, path: str | os.PathLike, flush_every: int = 100):
@@ -92,9 +96,9 @@ class TickLog:
             raise BoresightError(f"{self.path}: cannot write tick log: "
                                  f"{error.strerror}") from None
         self._writer = csv.writer(self._file)
-        self._writer.writerow(COLUMNS)
         self._pending = 0
         self.rows = 0
+        self._guarded(self._writer.writerow, COLUMNS)
 
     def write(self, record: TickRecord) -> None:
         """Append one row for ``record``."""
@@ -103,9 +107,10 @@ class TickLog:
         else:
             present = (int(record.present_ticks[0]), int(record.present_ticks[1]),
                        repr(float(record.present_rad[0])), repr(float(record.present_rad[1])))
-        self._writer.writerow((repr(float(record.t_s)), repr(float(record.cmd_rad[0])),
-                               repr(float(record.cmd_rad[1])), int(record.goal_ticks[0]),
-                               int(record.goal_ticks[1])) + present)
+        self._guarded(self._writer.writerow, (
+            repr(float(record.t_s)), repr(float(record.cmd_rad[0])),
+            repr(float(record.cmd_rad[1])), int(record.goal_ticks[0]),
+            int(record.goal_ticks[1])) + present)
         self.rows += 1
         self._pending += 1
         if self._pending >= self._flush_every:
@@ -114,14 +119,29 @@ class TickLog:
     def flush(self) -> None:
         """Hand the buffered rows to the OS."""
         if self._file is not None:
-            self._file.flush()
+            self._guarded(self._file.flush)
             self._pending = 0
 
     def close(self) -> None:
         """Flush and close (idempotent)."""
         if self._file is not None:
-            self._file.close()
+            self._guarded(self._file.close)
             self._file = None
+
+    def _guarded(self, call, *args) -> None:
+        """``call(*args)`` on the open file; an OS error closes it and is raised as one
+        BoresightError."""
+        if self._file is None:
+            raise BoresightError(f"{self.path}: the tick log is closed")
+        try:
+            call(*args)
+        except OSError as error:
+            file, self._file = self._file, None
+            with contextlib.suppress(OSError):
+                file.close()
+            raise BoresightError(f"{self.path}: cannot write tick log: "
+                                 f"{error.strerror or error} (at row {self.rows + 1}; the "
+                                 f"rows the file took are kept)") from None
 
     def __enter__(self) -> TickLog:
         return self

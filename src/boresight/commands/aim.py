@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import json
 import math
 import socket
@@ -22,7 +23,8 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
-from boresight import bounds, geometry
+from boresight import bounds, geometry, textio
+from boresight.bounds import quoted
 from boresight.commands import (
     emit,
     finite_float,
@@ -113,7 +115,7 @@ def run_track(args: argparse.Namespace) -> int:
     an empty one."""
     with contextlib.ExitStack() as stack:
         if args.udp is None:
-            lines, source = sys.stdin, "stdin"
+            lines, source = textio.stream_lines(getattr(sys.stdin, "buffer", sys.stdin)), "stdin"
         else:
             sock = stack.enter_context(bind_udp(args.udp))
             lines, source = udp_lines(sock), f"udp {args.udp}"
@@ -155,31 +157,36 @@ def bind_udp(spec: str) -> socket.socket:
 
 
 def udp_lines(sock: socket.socket) -> Iterator[str]:
-    """The text lines of the datagrams ``sock`` receives, until an empty datagram."""
+    """The text lines of the datagrams ``sock`` receives, until an empty datagram (a line
+    that is not text comes as its error, :func:`boresight.textio.stream_lines`)."""
     while True:
         data = sock.recv(65535)
         if not data:
             return
-        yield from data.decode("utf-8", errors="replace").splitlines()
+        yield from textio.stream_lines(io.BytesIO(data))
 
 
-def targets_from_lines(lines: Iterable[str], source: str = "input") -> Iterator[np.ndarray]:
+def targets_from_lines(lines: Iterable[str | ConfigError],
+                       source: str = "input") -> Iterator[np.ndarray]:
     """Target points from text lines: ``x y z`` (spaces or commas) or JSON
     (``[x, y, z]`` or ``{"x": .., "y": .., "z": ..}``), m.
 
-    Blank lines and ``#`` comments are skipped; a malformed line is reported on
-    stderr (naming ``source`` and the line number) and skipped, so one bad line
-    does not stop a tracker.
+    Blank lines and ``#`` comments are skipped; a malformed line, or the error
+    that stands for an unreadable one (:func:`boresight.textio.stream_lines`), is
+    reported on stderr (naming ``source`` and the line number) and skipped, so
+    one bad line does not stop a tracker.
 
     Yields
     ------
     numpy.ndarray, shape (3,)
     """
     for number, line in enumerate(lines, start=1):
-        text = line.strip()
-        if not text or text.startswith("#"):
-            continue
         try:
+            if isinstance(line, ConfigError):
+                raise line
+            text = line.strip()
+            if not text or text.startswith("#"):
+                continue
             yield parse_target(text)
         except ConfigError as error:
             print(f"boresight track: {source} line {number}: ignored: {error}",
@@ -192,7 +199,8 @@ def parse_target(text: str) -> np.ndarray:
     Raises
     ------
     ConfigError
-        Not three finite numbers (the message quotes the text).
+        Not three finite numbers within +-:data:`~boresight.bounds.MAX_MAGNITUDE`
+        (the message quotes the text).
     """
     try:
         if text[0] in "[{":
@@ -201,10 +209,11 @@ def parse_target(text: str) -> np.ndarray:
         else:
             values = text.replace(",", " ").split()
         point = np.array([float(v) for v in values], dtype=float)
-    except (ValueError, TypeError, KeyError):
+    except (ValueError, TypeError, KeyError, OverflowError, RecursionError):
         point = np.empty(0)
-    if point.shape != (3,) or not np.isfinite(point).all():
-        raise ConfigError(f"want 3 finite numbers x y z (m), got {text!r}")
+    if point.shape != (3,) or not np.all(np.abs(point) <= bounds.MAX_MAGNITUDE):
+        raise ConfigError(f"want 3 finite numbers x y z (m) within +-{bounds.MAX_MAGNITUDE:g}, "
+                          f"got {quoted(text)}")
     return point
 
 

@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import shutil
 import sys
 import tempfile
 import time
 
 from boresight import plot
 from boresight.commands import emit, load_settings, report_not_settled, unit_options
-from boresight.errors import UsageError
+from boresight.errors import BoresightError, UsageError
 from boresight.script import planner, runner, schema
 from boresight.unit import motion_limits_from_settings, open_unit, pantilt_from_settings
 
@@ -80,7 +81,13 @@ class Progress:
 
 def run(args: argparse.Namespace) -> int:
     """Plan the script, then run it (or print the timeline with ``--dry-run``); exit 1 if a
-    move did not settle."""
+    move did not settle.
+
+    The output paths are checked before anything moves (the log by opening it, the
+    plot by :func:`plot.check_output`). With ``--plot`` and no ``--log`` the log goes
+    to a temporary folder, removed after the plot is made; if the run or the plot
+    fails, the log is kept and the error says where.
+    """
     if args.dry_run and (args.log or args.plot):
         raise UsageError("boresight run: --dry-run moves nothing, so it writes no --log or --plot")
     settings = load_settings(args)
@@ -91,21 +98,43 @@ def run(args: argparse.Namespace) -> int:
         emit(args, timeline.to_dict(), timeline.describe())
         return 0
     if args.plot:
-        plot.require_matplotlib()  # before anything moves
-    with contextlib.ExitStack() as stack:
-        log_path = args.log
-        if args.plot and not log_path:
-            folder = stack.enter_context(tempfile.TemporaryDirectory(prefix="boresight-"))
-            log_path = os.path.join(folder, "ticks.csv")
+        plot.check_output(args.plot)  # before anything moves
+    log_path = args.log
+    if args.plot and not log_path:
+        log_path = os.path.join(tempfile.mkdtemp(prefix="boresight-"), "ticks.csv")
+    try:
         result = _run_on_unit(args, settings, steps, pantilt, log_path)
         if args.plot:
             plot.plot_log(log_path, args.plot, title=args.script)
+    except BoresightError as error:
+        if log_path == args.log or not _kept(log_path):
+            raise
+        raise BoresightError(f"{error} (the tick log is kept: {log_path})") from error
+    except KeyboardInterrupt:
+        if log_path != args.log and _kept(log_path):
+            print(f"boresight run: the tick log is kept: {log_path}", file=sys.stderr)
+        raise
+    if log_path != args.log:
+        shutil.rmtree(os.path.dirname(log_path))
     data = result.to_dict()
     data.update(log=args.log, plot=args.plot)
     files = "".join(f"\n{name}: {path}" for name, path in (("log", args.log), ("plot", args.plot))
                     if path)
     emit(args, data, result.text() + files)
     return 0 if result.settled else report_not_settled(args, settings, "a move did not settle")
+
+
+def _kept(log_path: str) -> bool:
+    """Keep a temporary tick log that holds ticks (True); remove its folder if not."""
+    try:
+        with open(log_path, "rb") as file:
+            file.readline()
+            if file.readline():
+                return True
+    except OSError:
+        pass
+    shutil.rmtree(os.path.dirname(log_path), ignore_errors=True)
+    return False
 
 
 def _timeline(settings, steps: schema.Script, pantilt, start_rad=(0.0, 0.0)):

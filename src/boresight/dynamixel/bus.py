@@ -65,6 +65,8 @@ _COMM_TEXT = {COMM_RX_TIMEOUT: "no reply", COMM_RX_CORRUPT: "corrupt or incomple
 _SDK_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600,
               1_000_000, 1_152_000, 2_000_000, 2_500_000, 3_000_000, 3_500_000, 4_000_000)
 _KNOWN_HARDWARE_BITS = sum(HardwareError)
+#: What a read or write on a port whose device went away fails with.
+_GONE_ERRNOS = frozenset({errno.EIO, errno.ENXIO, errno.ENODEV, errno.EBADF})
 
 
 def hardware_error_names(bits: int) -> list[str]:
@@ -226,7 +228,8 @@ class Bus:
             self.port_handler = None
 
     def guarded(self, attempt: Callable[[], T]) -> T:
-        """Run one SDK call; whatever happens (errors, Ctrl-C), clear ``is_using``.
+        """Run one SDK call; whatever happens (errors, Ctrl-C), clear ``is_using``; a
+        port failure (an ``OSError`` from :class:`PortHandler`) is a ``BusError``.
 
         The SDK sets ``port.is_using`` on send and clears it only on its normal
         paths, so an exception in between would make every later call fail with
@@ -235,7 +238,10 @@ class Bus:
         try:
             return attempt()
         except OSError as error:
-            raise BusError(f"port {self.port_name} failed: {error}") from None
+            gone = (" (the adapter unplugged, or the bus process on the other end gone?)"
+                    if error.errno in _GONE_ERRNOS else "")
+            raise BusError(f"port {self.port_name} failed: {error.strerror or error}"
+                           f"{gone}") from None
         finally:
             if self.port_handler is not None:
                 self.port_handler.is_using = False

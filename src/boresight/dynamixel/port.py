@@ -1,6 +1,10 @@
 """The serial port the driver opens: what it is (:class:`PortLink`), the SDK's port
 handler with our reply allowance, two hooks and a read that waits in the kernel
 (:class:`PortHandler`), and the USB latency timer of an adapter behind it.
+
+Every failure of the port itself comes out of :class:`PortHandler` as an
+``OSError`` (pyserial's ``SerialException`` is one; a tty error is turned into
+one), which :meth:`boresight.dynamixel.Bus.guarded` turns into a ``BusError``.
 """
 
 from __future__ import annotations
@@ -16,7 +20,16 @@ import serial
 from dynamixel_sdk.port_handler import LATENCY_TIMER
 from dynamixel_sdk.port_handler import PortHandler as SdkPortHandler
 
+try:
+    import termios
+except ImportError:  # pragma: no cover - Windows has no termios
+    termios = None
+
 log = logging.getLogger(__name__)
+
+#: What pyserial lets through from the tty layer besides OSError (tcflush's own error
+#: type, when the adapter or the pty's other end is gone).
+_TTY_ERRORS = (termios.error,) if termios is not None else ()
 
 #: Where Linux shows a USB serial adapter's latency timer (FTDI).
 SYSFS_USB_SERIAL = "/sys/bus/usb-serial/devices"
@@ -96,9 +109,18 @@ class PortHandler(SdkPortHandler):
                                      bytesize=serial.EIGHTBITS, timeout=0)
         self.is_open = True
         self.fd = _selectable_fd(self.ser)
-        self.ser.reset_input_buffer()
+        self.clearPort()
         self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
         return True
+
+    def clearPort(self) -> None:  # noqa: N802 - the SDK's name
+        """Drop unread input (the SDK does before each instruction); a tty error
+        (the adapter or the pty's other end gone) is raised as the OSError it is."""
+        try:
+            self.ser.reset_input_buffer()
+        except _TTY_ERRORS as error:
+            code, text = (error.args + (None, str(error)))[:2]
+            raise OSError(code, text) from None
 
     def closePort(self) -> None:  # noqa: N802 - the SDK's name
         super().closePort()

@@ -11,6 +11,11 @@ before step 1 moves.
 Every segment's ``motion`` has the interface of :class:`boresight.trajectory.Move`
 (``duration_s``, ``sample(t_s)``, ``velocity(t_s)``, ``goal_rad``), so the loop
 streams all of them the same way.
+
+A timeline is planned to last at most :data:`MAX_TIMELINE_S`, and its paths are
+sampled at most :data:`MAX_PATH_TICKS` ticks together (each move and each path
+at most :data:`~boresight.planning.MAX_MOVE_TICKS`): beyond, the step that
+passes the limit is refused, before its samples are made.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from boresight.kinematics import LIMIT_TOL_RAD, PanTilt
 from boresight.planning import (
     MotionLimits,
     MoveLike,
+    check_tick_count,
     checked_tick_samples,
     plan_move_under,
 )
@@ -51,6 +57,10 @@ _BRANCH_JUMP_RAD = math.pi / 4
 # A path's tick samples must span this fraction of its curve (chords over arc length).
 _MIN_RESOLVED_FRACTION = 0.5
 _JOINT_NAMES = ("pan", "tilt")
+#: The longest a timeline may be planned to run, s (a week; settling not counted).
+MAX_TIMELINE_S = 7 * 86_400.0
+#: The most path samples (ticks) a timeline holds, all paths together.
+MAX_PATH_TICKS = 4_000_000
 
 
 def arc_fraction(duration_s: float, ramp_s: float, t_s) -> np.ndarray:
@@ -314,11 +324,15 @@ class _Planner:
         self.segments: list[Segment] = []
         self.step = 0
         self.clock_s = 0.0
+        self.path_ticks = 0
 
     def where(self, step: Step, key: str) -> str:
         return f"{self.script.path}: {step.where}.{key}"
 
     def add(self, label: str, kind: str, motion: MoveLike, settle: bool, **extra) -> None:
+        if self.clock_s + motion.duration_s > MAX_TIMELINE_S:
+            raise ConfigError(f"the timeline would run past {MAX_TIMELINE_S:g} s (the limit) "
+                              f"in {label}", self.script.path)
         self.segments.append(Segment(self.step, label, kind, motion, self.clock_s, settle,
                                      **extra))
         self.clock_s += motion.duration_s
@@ -372,7 +386,15 @@ class _Planner:
 
     def add_path(self, step: PathStep, label: str) -> None:
         """Add a path step's segments: the approach to its first sample, then the samples."""
+        with self.at(step, "duration_s"):
+            check_tick_count(step.duration_s, self.rate_hz, "the path",
+                             "split it into shorter path steps")
         ticks = max(1, round(step.duration_s * self.rate_hz))
+        self.path_ticks += ticks + 1
+        if self.path_ticks > MAX_PATH_TICKS:
+            raise ConfigError(f"the paths up to here sample {self.path_ticks} ticks, more than "
+                              f"the {MAX_PATH_TICKS} a script's paths may together (the limit)",
+                              self.script.path, f"{step.where}.duration_s")
         duration_s = ticks / self.rate_hz
         u = arc_fraction(duration_s, step.ramp_s, np.arange(ticks + 1) / self.rate_hz)
         points_m = step.curve.at(u)

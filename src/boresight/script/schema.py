@@ -35,8 +35,9 @@ PATH_MODES = ("look_at", "rail")
 RAIL_KEYS = ("frames", "look_in_frame")
 MAX_DURATION_S = bounds.DURATION_S[1]
 MAX_REPEAT = 10_000
-#: The most steps a script expands to, repeats unrolled.
-MAX_STEPS = 10_000
+#: The most steps a script expands to, repeats unrolled (each planned move keeps about
+#: 250 kB of samples and checks: 2000 plan in seconds and half a gigabyte).
+MAX_STEPS = 2_000
 #: The deepest repeats go inside each other.
 MAX_REPEAT_DEPTH = 8
 #: Default length of the speed ramps at each end of a path, s.
