@@ -70,6 +70,13 @@ def test_sim_defaults_to_the_configured_unit():
     (["--servo", "1", "--servo", "1"], "duplicate servo ids"),
     (["--servo", "1:Goal_Banana=3"], "not a control-table item"),
     (["--baud", "12345"], "no Dynamixel Baud Rate register value for 12345"),
+    # Issue 15 item 11: overrides the servo would not take, refused with the range.
+    (["--servo", "1:XL430-W250:Goal_Position=99999999999"],
+     "Goal Position = 99999999999 is outside -2147483648..2147483647"),
+    (["--servo", "1:XL430-W250:ID=255"], "ID = 255 is outside 0..252"),
+    (["--servo", "1:XL430-W250:Baud_Rate=99"], "Baud Rate = 99 is outside 0..7"),
+    (["--servo", "1:XL430-W250:Return_Delay_Time=1000"], "Return Delay Time = 1000 is outside"
+                                                         " 0..254"),
 ])
 def test_sim_rejects_bad_arguments_in_one_line(args, message):
     result = subprocess.run([sys.executable, "-m", "boresight.cli", "sim", *args],

@@ -10,14 +10,20 @@ t3 / 2) lasts 2 * 64 * sqrt(D / A) ms; a time-based profile lasts V ms.
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from boresight.codes import STATUS_ALERT, HardwareError, StatusError
+from boresight.errors import ConfigError
 from boresight.servo_models import MODELS, VELOCITY_UNIT_RPM, model_by_name
 from boresight.sim.servo import (
     IN_POSITION,
     PROFILE_ONGOING,
+    READ_ONLY,
+    SIGNED,
     Servo,
     evaluate_profile,
     plan_profile,
@@ -318,3 +324,27 @@ def test_realtime_tick_counts_ms():
     servo, clock = make_servo()
     clock.t_s += 1.234
     assert servo.read(addr(servo, "Realtime Tick"), 2)[1] == (1234).to_bytes(2, "little")
+
+
+_WRITABLE = sorted(name for name in XL430.control_table
+                   if name not in READ_ONLY and name not in ("ID", "Indirect Data 1",
+                                                              "Indirect Data Read"))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(_WRITABLE), st.one_of(st.integers(-(2**40), 2**40),
+                                             st.integers(-300, 70_000)))
+def test_an_override_is_taken_as_a_write_would_be_or_refused_naming_it(name, value):
+    # Issue 15 item 11: what [[sim.servos]] or --servo set is what the servo would
+    # store; anything it would not take (size, Data Range Error) is one ConfigError.
+    size = XL430.item(name).size
+    fits = 0 <= value < 1 << 8 * size or (-(1 << 8 * size - 1) <= value < 0
+                                          and name in SIGNED)
+    plain, _ = make_servo()
+    takes = fits and write(plain, name, value) != StatusError.DATA_RANGE_ERROR
+    if takes:
+        servo, _ = make_servo(**{name: value})
+        assert servo.get(name) == value
+    else:
+        with pytest.raises(ConfigError, match=re.escape(f"sim servo 1: {name} = {value} ")):
+            make_servo(**{name: value})

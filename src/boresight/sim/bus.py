@@ -41,7 +41,6 @@ import traceback
 import tty
 from typing import Any
 
-from boresight.codes import baud_register_for
 from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
 from boresight.sim import protocol
@@ -89,7 +88,7 @@ class VirtualBus:
     """
 
     def __init__(self, sim_settings: SimSettings, baud: int = 1_000_000):
-        baud_register_for(baud)  # ConfigError now rather than in the bus process
+        Engine(sim_settings, baud)  # a ConfigError (baud, an override) now, not in the process
         self.settings = sim_settings
         self.baud = baud
         self._port: str | None = None
