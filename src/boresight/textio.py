@@ -64,15 +64,17 @@ def read_text(path: str | os.PathLike, what: str, *,
 def decode(data: bytes, name: str, encoding: str = "utf-8") -> str:
     """``data`` as text; a byte that is not ``encoding``, or a NUL, is a ConfigError
     naming ``name`` and the line."""
+    nul = data.find(b"\0")
     try:
         text = data.decode(encoding)
     except UnicodeDecodeError as error:
-        line = data.count(b"\n", 0, error.start) + 1
-        raise ConfigError(f"line {line}: not UTF-8 text (byte 0x{data[error.start]:02x})",
-                          name) from None
-    nul = text.find("\0")
+        if not 0 <= nul < error.start:
+            line = data.count(b"\n", 0, error.start) + 1
+            raise ConfigError(f"line {line}: not UTF-8 text (byte 0x{data[error.start]:02x})",
+                              name) from None
     if nul >= 0:
-        raise ConfigError(f"line {text.count(chr(10), 0, nul) + 1}: not text (a NUL byte)", name)
+        line = data.count(b"\n", 0, nul) + 1
+        raise ConfigError(f"line {line}: not text (a NUL byte)", name)
     return text
 
 

@@ -20,28 +20,33 @@ from boresight.bounds import quoted
 EXIT_NOT_SETTLED = 1
 
 
-def finite_float(text: str) -> float:
-    """argparse type: a finite float within +-:data:`~boresight.bounds.MAX_MAGNITUDE`
-    (NaN, inf and beyond are usage errors)."""
+def _finite(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {quoted(text)}") from None
     if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be finite, got {quoted(text)}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite float within +-:data:`~boresight.bounds.MAX_MAGNITUDE`
+    (NaN, inf and beyond are usage errors)."""
+    value = _finite(text)
     if abs(value) > bounds.MAX_MAGNITUDE:
         raise argparse.ArgumentTypeError(f"must be within +-{bounds.MAX_MAGNITUDE:g}, "
-                                         f"got {text!r}")
+                                         f"got {quoted(text)}")
     return value
 
 
 def float_in(limits: tuple[float, float], unit: str) -> Callable[[str], float]:
     """argparse type: a finite float within ``limits`` (both included, in ``unit``)."""
     def parse(text: str) -> float:
-        value = finite_float(text)
+        value = _finite(text)
         if not limits[0] <= value <= limits[1]:
             raise argparse.ArgumentTypeError(
-                f"must be in [{limits[0]:g}, {limits[1]:g}] {unit}, got {text!r}")
+                f"must be in [{limits[0]:g}, {limits[1]:g}] {unit}, got {quoted(text)}")
         return value
 
     return parse

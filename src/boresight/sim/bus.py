@@ -145,6 +145,13 @@ class VirtualBus:
         self._conn.close()
         self._process = self._conn = self._port = None
 
+    def kill(self) -> None:
+        """Kill the bus process now, as an adapter pulled out mid-use (its pty goes with
+        it); :meth:`stop` still cleans up. For fault tests."""
+        if self.alive:
+            self._process.kill()
+            self._process.join()
+
     def __enter__(self) -> VirtualBus:
         return self.start()
 
