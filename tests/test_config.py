@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from boresight import config
+from boresight import bounds, config
 from boresight.errors import ConfigError
 
 MINIMAL = """
@@ -101,3 +104,48 @@ def test_servo_spec_parses_model_firmware_position_and_registers():
         config.parse_servo_spec("1:XL430-W250:Bogus_Item=1")
     with pytest.raises(ConfigError, match="servo id"):
         config.parse_servo_spec("x")
+
+
+_RANGED = {("joints", "pan", "max_speed_deg_s"): bounds.SPEED_DEG_S,
+           ("joints", "tilt", "max_accel_deg_s2"): bounds.ACCEL_DEG_S2,
+           ("motion", None, "speed_deg_s"): bounds.SPEED_DEG_S,
+           ("motion", None, "accel_deg_s2"): bounds.ACCEL_DEG_S2}
+
+
+@given(st.sampled_from(sorted(_RANGED, key=str)),
+       st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                 st.sampled_from([0.0, 1e-300, 1e-3, 1e-3 * (1 - 1e-12), 1e4, 1e6, 1e6 + 1])))
+def test_speed_and_acceleration_limits_hold_to_their_documented_range(key, value):
+    # Issue 15 item 9: a limit of 1e-300 made a move a step; each is in a range.
+    section, joint, name = key
+    data = config.textio.tomllib.loads(MINIMAL)
+    (data.setdefault(section, {}).setdefault(joint, {}) if joint else
+     data.setdefault(section, {}))[name] = value
+    if bounds.in_range(value, _RANGED[key]):
+        config.from_dict(data, "unit.toml")
+        return
+    dotted = ".".join(part for part in key if part)
+    low, high = _RANGED[key]
+    with pytest.raises(ConfigError, match=re.escape(f"unit.toml: {dotted}: must be finite, "
+                                                    f">= {low:g} and <= {high:g}")):
+        config.from_dict(data, "unit.toml")
+
+
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=3, max_size=3))
+def test_vectors_hold_to_the_magnitude_limit(vector):
+    data = config.textio.tomllib.loads(MINIMAL)
+    data["mount"] = {"position_m": vector}
+    if max(map(abs, vector)) <= bounds.MAX_MAGNITUDE:
+        assert config.from_dict(data).mount.position_m == tuple(vector)
+    else:
+        with pytest.raises(ConfigError, match=r"mount\.position_m: must be 3 numbers within"):
+            config.from_dict(data)
+
+
+def test_a_long_value_is_quoted_short_in_its_one_line(tmp_path):
+    path = write(tmp_path, MINIMAL + '[bus]\nport = "' + "x" * 200_000 + '"\non_exit = "'
+                 + "y" * 200_000 + '"\n')
+    with pytest.raises(ConfigError) as info:
+        config.load(path)
+    assert "bus.on_exit: must be one of hold, release, got 'yyy" in str(info.value)
+    assert "(200002 characters)" in str(info.value) and len(str(info.value)) < 300

@@ -121,3 +121,25 @@ def test_rail_frames_differ_where_the_lecture_method_degenerates():
     sideways = paths.rail_directions(rising, "rotation_minimizing", (0.0, 1.0, 0.0))
     assert np.allclose(np.linalg.norm(sideways, axis=1), 1.0)
     assert np.allclose(sideways[:, 2], 0.0)
+
+
+@pytest.mark.parametrize(("content", "message"), [
+    (b"1,2,3\n4,5,1e10\n", "line 2: must be 3 finite numbers x, y, z (m) within +-1e+09"),
+    (b"1,2,3\n" + b"4," * 3000 + b"6\n", "line 2: longer than 4096 characters"),
+    (b"1,2,3\n\xff,1,1\n", "line 2: not UTF-8 text (byte 0xff)"),
+    (b"1,2,3\n4,\x00,6\n", "line 2: not text (a NUL byte)"),
+])
+def test_read_points_csv_refuses_what_is_not_plain_numbers_naming_the_line(tmp_path, content,
+                                                                           message):
+    path = tmp_path / "bad.csv"
+    path.write_bytes(content)
+    with pytest.raises(ConfigError) as info:
+        paths.read_points_csv(path)
+    assert str(info.value) == f"{path}: {message}" or str(info.value).startswith(
+        f"{path}: {message}")
+
+
+def test_read_points_csv_drops_a_byte_order_mark(tmp_path):
+    path = tmp_path / "excel.csv"
+    path.write_bytes(b"\xef\xbb\xbf1,2,3\n4,5,6\n")
+    assert paths.read_points_csv(path).tolist() == [[1, 2, 3], [4, 5, 6]]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 
 import numpy as np
@@ -124,3 +125,20 @@ def test_plot_verb(tmp_path, capsys):
     assert cli.main(["plot", str(log), "-o", str(out), "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == {"log": str(log), "plot": str(out)}
     assert cli.main(["plot", str(log)]) == 2  # -o is required
+
+
+def test_an_image_path_is_checked_by_opening_it_and_left_as_it_was(tmp_path):
+    pytest.importorskip("matplotlib")
+    for path, reason in ((tmp_path / "no" / "x.png", "No such file or directory"),
+                         (tmp_path, "Is a directory"),
+                         (tmp_path / "x.nope", "matplotlib writes no '.nope' (use ")):
+        with pytest.raises(BoresightError, match=re.escape(f"{path}: cannot write the plot: "
+                                                           f"{reason}")):
+            plot.check_output(path)
+    fresh = tmp_path / "fresh.svg"
+    plot.check_output(fresh)
+    assert not fresh.exists()
+    kept = tmp_path / "kept.png"
+    kept.write_bytes(b"old")
+    plot.check_output(kept)
+    assert kept.read_bytes() == b"old"

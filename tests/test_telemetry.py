@@ -80,3 +80,44 @@ def test_not_a_tick_log_is_one_line_naming_the_file(tmp_path):
 def test_an_unwritable_log_is_one_line_naming_the_file(tmp_path):
     with pytest.raises(BoresightError, match="missing/log.csv: cannot write tick log"):
         TickLog(tmp_path / "missing" / "log.csv")
+
+
+def test_a_full_disk_is_one_error_from_the_write_that_meets_it_and_close_is_quiet():
+    # /dev/full takes every write() and fails the flush, as a full disk does.
+    log = TickLog("/dev/full", flush_every=10)
+    for k in range(9):
+        log.write(_record(k, read=True))
+    with pytest.raises(BoresightError, match=r"^/dev/full: cannot write tick log: No space left "
+                                             r"on device \(the rows before row 1 are kept\)$"):
+        log.write(_record(9, read=True))
+    log.close()  # the file is already closed: nothing more to say
+    with pytest.raises(BoresightError, match="the tick log is closed"):
+        log.write(_record(10, read=True))
+
+
+def test_rows_before_a_failed_write_are_kept(tmp_path, monkeypatch):
+    path = tmp_path / "log.csv"
+    log = TickLog(path, flush_every=5)
+    for k in range(5):
+        log.write(_record(k, read=False))
+
+    def full(*args):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(log._file, "flush", full)
+    with pytest.raises(BoresightError, match=r"\(the rows before row 6 are kept\)"):
+        for k in range(5, 10):
+            log.write(_record(k, read=False))
+    assert len(read_tick_log(path)["t_s"]) == 5
+
+
+def test_a_cut_short_log_says_so_naming_the_line(tmp_path):
+    path = tmp_path / "cut.csv"
+    with TickLog(path) as log:
+        for k in range(3):
+            log.write(_record(k, read=True))
+    text = path.read_text()
+    path.write_text(text[:-20])
+    with pytest.raises(BoresightError, match=r"cut.csv: line 4: bad tick-log row: \d cells, "
+                                             r"want 9 \(the log is cut short\?\)"):
+        read_tick_log(path)

@@ -82,8 +82,9 @@ class TickLog:
     ``flush_every`` rows, and on :meth:`close` (which ``with`` calls on every exit
     path, so a Ctrl-C or an error leaves a complete log of the ticks that ran).
     A write the OS refuses (disk full) raises one :class:`BoresightError` from
-    :meth:`write` or :meth:`flush`, naming the file and the rows; the file is then
-    closed, keeping whatever reached it, and a later :meth:`close` does nothing.
+    :meth:`write` or :meth:`flush`, naming the file and the rows kept (those handed
+    to the OS before); the file is then closed, and a later :meth:`close` does
+    nothing.
     """
 
     def __init__(self, path: str | os.PathLike, flush_every: int = 100):
@@ -98,6 +99,7 @@ class TickLog:
         self._writer = csv.writer(self._file)
         self._pending = 0
         self.rows = 0
+        self._flushed = 0
         self._guarded(self._writer.writerow, COLUMNS)
 
     def write(self, record: TickRecord) -> None:
@@ -121,6 +123,7 @@ class TickLog:
         if self._file is not None:
             self._guarded(self._file.flush)
             self._pending = 0
+            self._flushed = self.rows
 
     def close(self) -> None:
         """Flush and close (idempotent)."""
@@ -140,8 +143,8 @@ class TickLog:
             with contextlib.suppress(OSError):
                 file.close()
             raise BoresightError(f"{self.path}: cannot write tick log: "
-                                 f"{error.strerror or error} (at row {self.rows + 1}; the "
-                                 f"rows the file took are kept)") from None
+                                 f"{error.strerror or error} (the rows before row "
+                                 f"{self._flushed + 1} are kept)") from None
 
     def __enter__(self) -> TickLog:
         return self

@@ -397,7 +397,8 @@ class _Planner:
                               self.script.path, f"{step.where}.duration_s")
         duration_s = ticks / self.rate_hz
         u = arc_fraction(duration_s, step.ramp_s, np.arange(ticks + 1) / self.rate_hz)
-        points_m = step.curve.at(u)
+        with self.at(step, "path"):
+            points_m = step.curve.at(u)
         self.check_resolved(step, points_m)
         extra: dict[str, np.ndarray] = {}
         if step.mode == "rail":

@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from boresight import bounds, config, paths, textio
+from boresight import bounds, config, geometry, paths, textio
 from boresight.bounds import quoted
 from boresight.config import Table
-from boresight.errors import ConfigError
+from boresight.errors import ConfigError, GeometryError
 from boresight.planning import MoveOptions
 
 #: The keys that make a step, one per step.
@@ -265,9 +265,12 @@ def _move_options(t: Table, allow_duration: bool = True) -> MoveOptions:
 
 
 def _nonzero_vector(t: Table, key: str, default: tuple[float, float, float]) -> np.ndarray:
+    """A direction: 3 numbers, not zero (nor so small that its length rounds to zero)."""
     vector = np.array(t.vector(key, 3, default))
-    if not np.any(vector):
-        raise t.error(key, f"must not be zero, got {vector.tolist()}")
+    try:
+        geometry.normalize(vector)
+    except GeometryError:
+        raise t.error(key, f"must not be zero, got {vector.tolist()}") from None
     return vector
 
 
