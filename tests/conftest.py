@@ -276,10 +276,10 @@ def _instant_settings(**sections):
     (``controller={"rate_hz": 200.0}``)."""
     from pathlib import Path
 
-    from boresight import config, textio
+    from boresight import config
 
     packaged = Path(config.__file__).parent / "data" / "pantilt.toml"
-    data = textio.tomllib.loads(packaged.read_text())
+    data = config.tomllib.loads(packaged.read_text())
     data["sim"]["timing"] = "instant"
     for section, values in sections.items():
         data.setdefault(section, {}).update(values)

@@ -21,7 +21,7 @@ from cli_cases import assert_clean, goal_ticks_sent, run_cli, tick_limits, unit_
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from boresight import config, textio
+from boresight import config
 from boresight.sim import VirtualBus
 
 SCALE = int(os.environ.get("BORESIGHT_FUZZ_SCALE", "0"))
@@ -64,7 +64,7 @@ def fast_unit(folder):
 def moving(folder):
     """A virtual bus (own process, instant timing) for every moving case, the unit file
     on it, and the check that every goal it was sent lies inside the joint limits."""
-    settings_ = config.from_dict(textio.tomllib.loads(unit_text()), "unit.toml")
+    settings_ = config.from_dict(config.tomllib.loads(unit_text()), "unit.toml")
     limits = tick_limits(settings_)
     with VirtualBus(settings_.sim, settings_.bus.baud) as bus:
         path = folder / "pty.toml"

@@ -274,7 +274,7 @@ def test_an_empty_port_is_a_usage_error(verb, unit_file):
 @pytest.fixture
 def pty_bus():
     """The virtual bus in its own process on a pty, instant timing, the unit's servos."""
-    settings = config.from_dict(config.textio.tomllib.loads(unit_text()), "unit.toml")
+    settings = config.from_dict(config.tomllib.loads(unit_text()), "unit.toml")
     with VirtualBus(settings.sim, settings.bus.baud) as bus:
         yield bus, settings
 

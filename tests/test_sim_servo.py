@@ -337,9 +337,9 @@ _WRITABLE = sorted(name for name in XL430.control_table
 def test_an_override_is_taken_as_a_write_would_be_or_refused_naming_it(name, value):
     # Issue 15 item 11: what [[sim.servos]] or --servo set is what the servo would
     # store; anything it would not take (size, Data Range Error) is one ConfigError.
-    size = XL430.item(name).size
-    fits = 0 <= value < 1 << 8 * size or (-(1 << 8 * size - 1) <= value < 0
-                                          and name in SIGNED)
+    bits = 8 * XL430.item(name).size
+    fits = (-(1 << bits - 1) <= value < 1 << bits - 1 if name in SIGNED
+            else 0 <= value < 1 << bits)
     plain, _ = make_servo()
     takes = fits and write(plain, name, value) != StatusError.DATA_RANGE_ERROR
     if takes:

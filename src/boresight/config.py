@@ -25,6 +25,7 @@ from boresight.bounds import quoted
 from boresight.codes import baud_register_for
 from boresight.errors import ConfigError
 from boresight.servo_models import ServoModel, model_by_name
+from boresight.textio import tomllib  # noqa: F401 - config.tomllib parses TOML for callers
 from boresight.trajectory import PROFILES
 
 ENV_VAR = "BORESIGHT_CONFIG"

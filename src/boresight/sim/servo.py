@@ -365,20 +365,19 @@ class Servo:
             self.set("Goal Position", self._present_ticks())
 
     def _check_override(self, name: str, value: int) -> None:
-        """Refuse an override the item cannot hold (its size and sign) or the servo would
-        refuse to be written (its range: Data Range Error), naming the servo and range."""
+        """Refuse an override the item cannot hold (its size and sign), or one a write
+        would be refused with Data Range Error, naming the servo, the item and the range."""
         bits = 8 * self._item(name).size
         low, high = ((-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if name in SIGNED
                      else (0, (1 << bits) - 1))
-        fixed = None if name in READ_ONLY else self._range_of(name)
-        if fixed is not None:
-            low, high = max(low, fixed[0]), min(high, fixed[1])
+        if name not in READ_ONLY and name in _RANGES:
+            low, high = max(low, _RANGES[name][0]), min(high, _RANGES[name][1])
+        where = f"sim servo {self.servo_id}: {name} = {value}"
         if not low <= value <= high:
-            raise ConfigError(f"sim servo {self.servo_id}: {name} = {value} is outside "
-                              f"{low}..{high}, the values the servo takes")
+            raise ConfigError(f"{where} is outside {low}..{high}, the values the servo takes")
         if name not in READ_ONLY and self._range_error(name, value):
-            raise ConfigError(f"sim servo {self.servo_id}: {name} = {value} is not a value "
-                              f"the servo takes (a write of it answers Data Range Error)")
+            raise ConfigError(f"{where} is not a value the servo takes (a write of it "
+                              f"answers Data Range Error)")
 
     def reboot(self) -> None:
         """Restart: RAM back to defaults (torque off, errors cleared), EEPROM kept."""
@@ -474,23 +473,18 @@ class Servo:
             position += size
         return 0
 
-    def _range_of(self, name: str) -> tuple[int, int] | None:
-        """The fixed range ``(low, high)`` of item ``name``, or None (any value its size
-        allows; Operating Mode takes a set of modes)."""
-        if name == "Max Voltage Limit" or name == "Min Voltage Limit":
-            defaults = {**_DEFAULTS, **_MODEL_DEFAULTS.get(self.model.name, {})}
-            return (defaults["Min Voltage Limit"], defaults["Max Voltage Limit"])
-        if name.startswith("Indirect Address"):
-            return (EEPROM_END, len(self.memory) - 1)
-        return _RANGES.get(name)
-
     def _range_error(self, name: str, value: int) -> int:
+        low_high = _RANGES.get(name)
         if name == "Operating Mode":
             allowed = set(OperatingMode)
             if self.has("Goal Current"):
                 allowed |= {0, 5}
             return 0 if value in allowed else StatusError.DATA_RANGE_ERROR
-        low_high = self._range_of(name)
+        if name == "Max Voltage Limit" or name == "Min Voltage Limit":
+            defaults = {**_DEFAULTS, **_MODEL_DEFAULTS.get(self.model.name, {})}
+            low_high = (defaults["Min Voltage Limit"], defaults["Max Voltage Limit"])
+        if name.startswith("Indirect Address"):
+            low_high = (EEPROM_END, len(self.memory) - 1)
         if low_high and not low_high[0] <= value <= low_high[1]:
             return StatusError.DATA_RANGE_ERROR
         return 0
