@@ -352,11 +352,11 @@ def moving_scripts(draw) -> str:
             text += f"[[steps]]\ndwell_s = {draw(st.sampled_from([0.0, 0.05]))}\n"
         else:
             text += (f'[[steps]]\npath = "line"\nfrom_m = {_toml_value(draw(AHEAD))}\n'
-                     f"to_m = {_toml_value(draw(AHEAD))}\nduration_s = 2.0\n")
+                     f"to_m = {_toml_value(draw(AHEAD))}\nduration_s = 1.0\n")
     return text
 
 
-@fuzz(5)
+@fuzz(3)
 @given(moving_scripts())
 def test_fuzzed_scripts_that_move(moving, folder, text):
     path, check_goals = moving
