@@ -426,3 +426,25 @@ def test_look_at_frame_is_the_rune_frame_of_the_solved_boresight():
     clamped_angles, _ = pantilt.solve([-2.0, 0.0, 0.3], clamp=True)
     np.testing.assert_allclose(-clamped[:, 2], pantilt.forward(*clamped_angles)[:3, 0],
                                atol=1e-12)
+
+
+@PROPERTY
+@given(st.floats(-160.0, 160.0), st.floats(-55.0, 80.0), st.floats(0.0, 0.9e-6),
+       st.sampled_from([0, 1, 2]))
+def test_a_target_at_the_boresight_origin_is_a_geometry_error(pan_deg, tilt_deg, offset_m,
+                                                                axis):
+    # Issue 15 item 4: the origin itself solved with "pointing error 0". Any target
+    # within MIN_RANGE_M of the origin at some angles has no direction to point along.
+    from boresight.kinematics import MIN_RANGE_M
+
+    pantilt = unit(world_from_mount=MOUNT)
+    origin = pantilt.forward(pan_deg * DEG, tilt_deg * DEG)[:3, 3]
+    target = origin + offset_m * pantilt.forward(pan_deg * DEG, tilt_deg * DEG)[:3, axis]
+    solved = None
+    with contextlib.suppress(GeometryError, UnreachableTarget):
+        solved = pantilt.solve(target, near=np.array([pan_deg, tilt_deg]) * DEG)
+    if solved is not None:  # another branch sees it from afar
+        assert ray_residual_m(pantilt, solved, target)[1] > MIN_RANGE_M
+        return
+    with pytest.raises(GeometryError, match="is at the boresight origin"):
+        pantilt.solve(target, near=np.array([pan_deg, tilt_deg]) * DEG)
