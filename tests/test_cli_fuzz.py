@@ -162,7 +162,8 @@ def test_fuzzed_configs(folder, text, verb):
     script = folder / "config_s.toml"
     script.write_text("[[steps]]\nlook_at = [2, 0.5, 0.3]\n[[steps]]\npan_tilt_deg = [-30, 10]\n")
     argv = (["solve", "2", "0.5", "0.3"] if verb == "solve" else ["run", script, "--dry-run"])
-    _case("config", argv + ["--config", path], names=(path, script))
+    # (An error may be the target's, out of reach of the fuzzed unit: no file to name.)
+    _case("config", argv + ["--config", path])
 
 
 # -- 2. scripts -----------------------------------------------------------------------------
