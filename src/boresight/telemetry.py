@@ -24,6 +24,7 @@ tests.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -32,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from boresight import textio
+from boresight.bounds import quoted
 from boresight.errors import BoresightError
 
 COLUMNS = ("t_s", "pan_cmd_rad", "tilt_cmd_rad", "pan_goal_ticks", "tilt_goal_ticks",
@@ -95,6 +98,10 @@ class TickLog:
     Rows are buffered and written to the OS at :meth:`flush`, at least once per
     ``flush_every`` rows, and on :meth:`close` (which ``with`` calls on every exit
     path, so a Ctrl-C or an error leaves a complete log of the ticks that ran).
+    A write the OS refuses (disk full) raises one :class:`BoresightError` from
+    :meth:`write` or :meth:`flush`, naming the file and the rows kept (those handed
+    to the OS before); the file is then closed, and a later :meth:`close` does
+    nothing.
     """
 
     def __init__(self, path: str | os.PathLike, flush_every: int = 100,
@@ -109,9 +116,11 @@ class TickLog:
             raise BoresightError(f"{self.path}: cannot write tick log: "
                                  f"{error.strerror}") from None
         self._writer = csv.writer(self._file)
-        self._writer.writerow(COLUMNS + ((TRUE_ERROR_COLUMN,) if true_error else ()))
         self._pending = 0
         self.rows = 0
+        self._flushed = 0
+        self._guarded(self._writer.writerow,
+                      COLUMNS + ((TRUE_ERROR_COLUMN,) if true_error else ()))
 
     def write(self, record: TickRecord) -> None:
         """Append one row for ``record``."""
@@ -125,9 +134,10 @@ class TickLog:
         if self._true_error:
             target += ("" if record.true_error_rad is None
                        else repr(math.degrees(record.true_error_rad)),)
-        self._writer.writerow((repr(float(record.t_s)), repr(float(record.cmd_rad[0])),
-                               repr(float(record.cmd_rad[1])), int(record.goal_ticks[0]),
-                               int(record.goal_ticks[1])) + present + target)
+        self._guarded(self._writer.writerow, (
+            repr(float(record.t_s)), repr(float(record.cmd_rad[0])),
+            repr(float(record.cmd_rad[1])), int(record.goal_ticks[0]),
+            int(record.goal_ticks[1])) + present + target)
         self.rows += 1
         self._pending += 1
         if self._pending >= self._flush_every:
@@ -136,14 +146,30 @@ class TickLog:
     def flush(self) -> None:
         """Hand the buffered rows to the OS."""
         if self._file is not None:
-            self._file.flush()
+            self._guarded(self._file.flush)
             self._pending = 0
+            self._flushed = self.rows
 
     def close(self) -> None:
         """Flush and close (idempotent)."""
         if self._file is not None:
-            self._file.close()
+            self._guarded(self._file.close)
             self._file = None
+
+    def _guarded(self, call, *args) -> None:
+        """``call(*args)`` on the open file; an OS error closes it and is raised as one
+        BoresightError."""
+        if self._file is None:
+            raise BoresightError(f"{self.path}: the tick log is closed")
+        try:
+            call(*args)
+        except OSError as error:
+            file, self._file = self._file, None
+            with contextlib.suppress(OSError):
+                file.close()
+            raise BoresightError(f"{self.path}: cannot write tick log: "
+                                 f"{error.strerror or error} (the rows before row "
+                                 f"{self._flushed + 1} are kept)") from None
 
     def __enter__(self) -> TickLog:
         return self
@@ -165,24 +191,25 @@ def read_tick_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
     Raises
     ------
     BoresightError
-        The file is unreadable, its header is not :data:`COLUMNS`, or a cell is
-        not a number; the message names the file (and the line).
+        The file is unreadable or not text (a :class:`~boresight.errors.ConfigError`,
+        :func:`boresight.textio.read_text`), its header is not :data:`COLUMNS`, a
+        row is short (a truncated log) or a cell is not a number; the message names
+        the file (and the line).
     """
     name = os.fspath(path)
-    try:
-        with open(path, newline="", encoding="utf-8") as file:
-            rows = list(csv.reader(file))
-    except OSError as error:
-        raise BoresightError(f"{name}: cannot read tick log: {error.strerror}") from None
+    text = textio.read_text(path, "tick log", max_bytes=None)
+    textio.check_line_lengths(text, name)
+    rows = list(csv.reader(io.StringIO(text, newline="")))
     columns = tuple(rows[0]) if rows else ()
     if columns not in (COLUMNS, COLUMNS + (TRUE_ERROR_COLUMN,)):
         raise BoresightError(f"{name}: not a boresight tick log (header "
-                             f"{rows[0] if rows else 'missing'!r})")
+                             f"{quoted(rows[0]) if rows else repr('missing')})")
     body = []
     for line, row in enumerate(rows[1:], start=2):
         if len(row) != len(columns):
+            cut = " (the log is cut short?)" if line == len(rows) else ""
             raise BoresightError(f"{name}: line {line}: bad tick-log row: {len(row)} cells, "
-                                 f"want {len(columns)}")
+                                 f"want {len(columns)}{cut}")
         try:
             body.append([float(cell) if cell else np.nan for cell in row])
         except ValueError as error:

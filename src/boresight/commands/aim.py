@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import json
 import math
 import socket
@@ -27,10 +28,12 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
-from boresight import geometry
+from boresight import bounds, geometry, textio
+from boresight.bounds import quoted
 from boresight.commands import (
     emit,
     finite_float,
+    float_in,
     load_settings,
     report_not_settled,
     targeting,
@@ -54,7 +57,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     """Add the ``aim``, ``home`` and ``track`` verbs."""
     unit = unit_options()
     shape = argparse.ArgumentParser(add_help=False)
-    shape.add_argument("--speed", type=finite_float, metavar="DEG_S",
+    shape.add_argument("--speed", type=float_in(bounds.SPEED_DEG_S, "deg/s"), metavar="DEG_S",
                        help="boresight angular speed limit, deg/s (default: motion.speed_deg_s)")
     shape.add_argument("--profile", choices=PROFILES,
                        help="time scaling of the move (default: motion.profile)")
@@ -72,7 +75,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                      help="aim at joint angles instead: pan, deg (default: keep)")
     aim.add_argument("--tilt", type=finite_float, metavar="DEG",
                      help="aim at joint angles instead: tilt, deg (default: keep)")
-    aim.add_argument("--duration", type=finite_float, metavar="S",
+    aim.add_argument("--duration", type=float_in(bounds.DURATION_S, "s"), metavar="S",
                      help="move in this many seconds instead of at the speed limit")
     targeting.add_point_options(aim)
     aim.set_defaults(func=run_aim)
@@ -111,9 +114,6 @@ def run_aim(args: argparse.Namespace) -> int:
         raise _usage("aim: give either X Y Z or --pan/--tilt, not both")
     if not (joint_aim or named) and any(v is None for v in point):
         raise _usage("aim: needs a target X Y Z (m), --azel or --geo, or --pan/--tilt DEG")
-    if args.duration is not None and args.duration <= 0:
-        raise _usage(f"aim: --duration must be > 0 s, got {args.duration:g}")
-    _check_speed(args)
     settings = load_settings(args)
     named_target = targeting.named_target(args, settings)
 
@@ -136,7 +136,6 @@ def run_aim(args: argparse.Namespace) -> int:
 
 def run_home(args: argparse.Namespace) -> int:
     """``boresight home``."""
-    _check_speed(args)
     return _with_controller(args, lambda controller: controller.move_to(
         np.zeros(2), profile=args.profile, speed_rad_s=_speed_rad_s(args)))
 
@@ -144,7 +143,6 @@ def run_home(args: argparse.Namespace) -> int:
 def run_track(args: argparse.Namespace) -> int:
     """``boresight track``: targets from stdin until EOF, or from UDP datagrams until
     an empty one; or the sky."""
-    _check_speed(args)
     if targeting.check_sky_options(args):
         return _track_sky(args)
     for option, value in (("--start", args.start), ("--time-scale", args.time_scale),
@@ -155,7 +153,7 @@ def run_track(args: argparse.Namespace) -> int:
     site = site_from_settings(settings)
     with contextlib.ExitStack() as stack:
         if args.udp is None:
-            lines, source = sys.stdin, "stdin"
+            lines, source = textio.stream_lines(getattr(sys.stdin, "buffer", sys.stdin)), "stdin"
         else:
             sock = stack.enter_context(bind_udp(args.udp))
             lines, source = udp_lines(sock), f"udp {args.udp}"
@@ -230,33 +228,37 @@ def bind_udp(spec: str) -> socket.socket:
 
 
 def udp_lines(sock: socket.socket) -> Iterator[str]:
-    """The text lines of the datagrams ``sock`` receives, until an empty datagram."""
+    """The text lines of the datagrams ``sock`` receives, until an empty datagram (a line
+    that is not text comes as its error, :func:`boresight.textio.stream_lines`)."""
     while True:
         data = sock.recv(65535)
         if not data:
             return
-        yield from data.decode("utf-8", errors="replace").splitlines()
+        yield from textio.stream_lines(io.BytesIO(data))
 
 
-def targets_from_lines(lines: Iterable[str], source: str = "input",
+def targets_from_lines(lines: Iterable[str | ConfigError], source: str = "input",
                        site: Site | None = None) -> Iterator[np.ndarray | Direction]:
     """Targets from text lines: ``x y z`` (spaces or commas) or JSON
     (``[x, y, z]`` or ``{"x": .., "y": .., "z": ..}``), m; with a ``site`` also
     ``{"az_deg": .., "el_deg": ..}`` and ``{"lat_deg": .., "lon_deg": .., "alt_m": ..}``.
 
-    Blank lines and ``#`` comments are skipped; a malformed line is reported on
-    stderr (naming ``source`` and the line number) and skipped, so one bad line
-    does not stop a tracker.
+    Blank lines and ``#`` comments are skipped; a malformed line, or the error
+    that stands for an unreadable one (:func:`boresight.textio.stream_lines`), is
+    reported on stderr (naming ``source`` and the line number) and skipped, so
+    one bad line does not stop a tracker.
 
     Yields
     ------
     numpy.ndarray, shape (3,), or Direction
     """
     for number, line in enumerate(lines, start=1):
-        text = line.strip()
-        if not text or text.startswith("#"):
-            continue
         try:
+            if isinstance(line, ConfigError):
+                raise line
+            text = line.strip()
+            if not text or text.startswith("#"):
+                continue
             yield parse_target(text, site)
         except ConfigError as error:
             print(f"boresight track: {source} line {number}: ignored: {error}",
@@ -271,8 +273,8 @@ def parse_target(text: str, site: Site | None = None) -> np.ndarray | Direction:
     Raises
     ------
     ConfigError
-        Not three finite numbers, nor a direction or geodetic point (the message
-        quotes the text).
+        Not three finite numbers within +-:data:`~boresight.bounds.MAX_MAGNITUDE`,
+        nor a direction or geodetic point (the message quotes the text).
     """
     fields = None
     try:
@@ -284,12 +286,13 @@ def parse_target(text: str, site: Site | None = None) -> np.ndarray | Direction:
         else:
             values = text.replace(",", " ").split()
         point = np.array([float(v) for v in values], dtype=float)
-    except (ValueError, TypeError, KeyError):
+    except (ValueError, TypeError, KeyError, OverflowError, RecursionError):
         point = np.empty(0)
     if fields is not None:
         return target_from_fields(fields, site)
-    if point.shape != (3,) or not np.isfinite(point).all():
-        raise ConfigError(f"want 3 finite numbers x y z (m), got {text!r}")
+    if point.shape != (3,) or not np.all(np.abs(point) <= bounds.MAX_MAGNITUDE):
+        raise ConfigError(f"want 3 finite numbers x y z (m) within +-{bounds.MAX_MAGNITUDE:g}, "
+                          f"got {quoted(text)}")
     return point
 
 
@@ -344,11 +347,6 @@ def _to_world(pantilt: PanTilt, frame: str, point):
 
 def _speed_rad_s(args: argparse.Namespace) -> float | None:
     return None if args.speed is None else math.radians(args.speed)
-
-
-def _check_speed(args: argparse.Namespace) -> None:
-    if args.speed is not None and args.speed <= 0:
-        raise _usage(f"{args.verb}: --speed must be > 0 deg/s, got {args.speed:g}")
 
 
 def _usage(message: str) -> UsageError:

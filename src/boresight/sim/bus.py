@@ -45,7 +45,6 @@ import traceback
 import tty
 from typing import Any
 
-from boresight.codes import baud_register_for
 from boresight.config import FaultSettings, SimSettings
 from boresight.errors import BusError
 from boresight.host_latency import HostLatency, precise_timer_slack
@@ -93,7 +92,7 @@ class VirtualBus:
     """
 
     def __init__(self, sim_settings: SimSettings, baud: int = 1_000_000):
-        baud_register_for(baud)  # ConfigError now rather than in the bus process
+        Engine(sim_settings, baud)  # a ConfigError (baud, an override) now, not in the process
         self.settings = sim_settings
         self.baud = baud
         self._port: str | None = None
@@ -153,6 +152,13 @@ class VirtualBus:
         self._process.close()
         self._conn.close()
         self._process = self._conn = self._port = None
+
+    def kill(self) -> None:
+        """Kill the bus process now, as an adapter pulled out mid-use (its pty goes with
+        it); :meth:`stop` still cleans up. For fault tests."""
+        if self.alive:
+            self._process.kill()
+            self._process.join()
 
     def __enter__(self) -> VirtualBus:
         return self.start()

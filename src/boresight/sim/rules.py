@@ -12,7 +12,7 @@ Position together is checked against the new limits.
 from __future__ import annotations
 
 from boresight.codes import BAUD_RATE_BPS, EXTENDED_RANGE_TICKS, MAX_ID, OperatingMode, StatusError
-from boresight.sim.memory import EEPROM_END, Memory, model_defaults
+from boresight.sim.memory import EEPROM_END, SIGNED, Memory, model_defaults
 
 READ_ONLY = frozenset({
     "Model Number", "Model Information", "Firmware Version", "Registered Instruction",
@@ -88,6 +88,21 @@ def _run_error(memory: Memory, address: int, data: bytes) -> int:
             return error
         position += size
     return 0
+
+
+def override_problem(memory: Memory, name: str, value: int) -> str | None:
+    """Why a virtual servo cannot start with ``name = value``: the item cannot hold it
+    (its size and sign), or a write of it would answer Data Range Error; None if it can."""
+    bits = 8 * memory.item(name).size
+    low, high = ((-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if name in SIGNED
+                 else (0, (1 << bits) - 1))
+    if name not in READ_ONLY and name in _RANGES:
+        low, high = max(low, _RANGES[name][0]), min(high, _RANGES[name][1])
+    if not low <= value <= high:
+        return f"is outside {low}..{high}, the values the servo takes"
+    if name not in READ_ONLY and _range_error(memory, name, value):
+        return "is not a value the servo takes (a write of it answers Data Range Error)"
+    return None
 
 
 def _range_error(memory: Memory, name: str, value: int) -> int:

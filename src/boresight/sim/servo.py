@@ -16,10 +16,11 @@ from dataclasses import dataclass, field
 
 from boresight.codes import BAUD_RATE_BPS, STATUS_ALERT, OperatingMode, StatusError
 from boresight.config import SimServoSettings
+from boresight.errors import ConfigError
 from boresight.servo_models import ServoModel
 from boresight.sim import motion
 from boresight.sim.memory import EEPROM_END, Memory
-from boresight.sim.rules import write_error
+from boresight.sim.rules import override_problem, write_error
 
 FACTORY_RESET_ALL = 0xFF
 FACTORY_RESET_KEEP_ID = 0x01
@@ -80,6 +81,9 @@ class Servo:
         self._factory_defaults(FACTORY_RESET_ALL, initial)
         self.set("ID", self.servo_id)
         for name, value in self.registers.items():
+            problem = override_problem(self.memory, name, value)
+            if problem:
+                raise ConfigError(f"sim servo {self.servo_id}: {name} = {value} {problem}")
             self.set(name, value)
         if "Goal Position" not in self.registers:
             self.set("Goal Position", self._present_ticks())
