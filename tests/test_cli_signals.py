@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 from boresight import cli
 
 # Runs one verb in a fresh process while a thread sends it signals: the first at a
-# delay from the start (landing wherever the verb is then: importing verbs, parsing,
-# connecting, moving), each later one at a delay after the one before was handled
+# delay from when main() handles signals (landing wherever the verb is then: importing
+# verbs, parsing, connecting, moving), each later one at a delay after the one before was handled
 # (landing in the unwinding the first one started). Signals pending at once would be
 # handled in signal-number order, not in the order sent.
 _RUNNER = textwrap.dedent("""
@@ -32,6 +32,8 @@ _RUNNER = textwrap.dedent("""
             handled.set()
     cli._FirstSignal.__call__ = seen
     def send():
+        while not isinstance(signal.getsignal(signal.SIGINT), cli._FirstSignal):
+            time.sleep(1e-4)  # until main() handles signals: before that, Python's defaults
         for delay_s, signum in plan:
             time.sleep(delay_s)
             handled.clear()
