@@ -78,66 +78,55 @@ class TickRecord:
     target_direction: np.ndarray | None = None
 
 
-class TickLog:
-    """A CSV tick log at ``path`` (header written on open).
+class CsvLog:
+    """A CSV file written a row at a time (header written on open); a context manager
+    that closes, and so flushes, on every exit path.
 
     Parameters
     ----------
     path : str or os.PathLike
         The file to (over)write.
+    what : str
+        What the file is, for messages (``"tick log"``).
+    header : sequence of str
+        The column names.
     flush_every : int
-        Hand rows to the OS at least every this many rows.
-    true_error : bool
-        Add the :data:`TRUE_ERROR_COLUMN` (a virtual unit with a truth).
+        Hand rows to the OS at least every this many rows (1: each row, and the
+        header, at once).
 
     Raises
     ------
     BoresightError
         The file cannot be opened for writing (naming it).
 
-    Rows are buffered and written to the OS at :meth:`flush`, at least once per
-    ``flush_every`` rows, and on :meth:`close` (which ``with`` calls on every exit
-    path, so a Ctrl-C or an error leaves a complete log of the ticks that ran).
     A write the OS refuses (disk full) raises one :class:`BoresightError` from
-    :meth:`write` or :meth:`flush`, naming the file and the rows kept (those handed
-    to the OS before); the file is then closed, and a later :meth:`close` does
-    nothing.
+    :meth:`write_row` or :meth:`flush`, naming the file and the rows kept (those
+    handed to the OS before); the file is then closed, and a later :meth:`close`
+    does nothing.
     """
 
-    def __init__(self, path: str | os.PathLike, flush_every: int = 100,
-                 true_error: bool = False):
+    def __init__(self, path: str | os.PathLike, what: str, header, flush_every: int = 1):
         self.path = os.fspath(path)
+        self.what = what
         self._flush_every = flush_every
-        self._true_error = true_error
         try:
             self._file: io.TextIOWrapper | None = open(  # noqa: SIM115 - closed in close()
                 self.path, "w", newline="", encoding="utf-8")
         except OSError as error:
-            raise BoresightError(f"{self.path}: cannot write tick log: "
+            raise BoresightError(f"{self.path}: cannot write {what}: "
                                  f"{error.strerror}") from None
         self._writer = csv.writer(self._file)
         self._pending = 0
+        #: Rows written so far (the header not counted).
         self.rows = 0
         self._flushed = 0
-        self._guarded(self._writer.writerow,
-                      COLUMNS + ((TRUE_ERROR_COLUMN,) if true_error else ()))
+        self._guarded(self._writer.writerow, header)
+        if flush_every == 1:
+            self.flush()
 
-    def write(self, record: TickRecord) -> None:
-        """Append one row for ``record``."""
-        if record.present_ticks is None:
-            present: tuple = ("", "", "", "")
-        else:
-            present = (int(record.present_ticks[0]), int(record.present_ticks[1]),
-                       repr(float(record.present_rad[0])), repr(float(record.present_rad[1])))
-        target: tuple = (("", "", "") if record.target_direction is None
-                          else tuple(repr(float(v)) for v in record.target_direction))
-        if self._true_error:
-            target += ("" if record.true_error_rad is None
-                       else repr(math.degrees(record.true_error_rad)),)
-        self._guarded(self._writer.writerow, (
-            repr(float(record.t_s)), repr(float(record.cmd_rad[0])),
-            repr(float(record.cmd_rad[1])), int(record.goal_ticks[0]),
-            int(record.goal_ticks[1])) + present + target)
+    def write_row(self, row) -> None:
+        """Append one row (a sequence of cells)."""
+        self._guarded(self._writer.writerow, row)
         self.rows += 1
         self._pending += 1
         if self._pending >= self._flush_every:
@@ -160,22 +149,68 @@ class TickLog:
         """``call(*args)`` on the open file; an OS error closes it and is raised as one
         BoresightError."""
         if self._file is None:
-            raise BoresightError(f"{self.path}: the tick log is closed")
+            raise BoresightError(f"{self.path}: the {self.what} is closed")
         try:
             call(*args)
         except OSError as error:
             file, self._file = self._file, None
             with contextlib.suppress(OSError):
                 file.close()
-            raise BoresightError(f"{self.path}: cannot write tick log: "
+            raise BoresightError(f"{self.path}: cannot write {self.what}: "
                                  f"{error.strerror or error} (the rows before row "
                                  f"{self._flushed + 1} are kept)") from None
 
-    def __enter__(self) -> TickLog:
+    def __enter__(self):
         return self
 
     def __exit__(self, *exc_info) -> None:
         self.close()
+
+
+class TickLog(CsvLog):
+    """A CSV tick log at ``path``: one row per controller tick (:data:`COLUMNS`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to (over)write.
+    flush_every : int
+        Hand rows to the OS at least every this many rows.
+    true_error : bool
+        Add the :data:`TRUE_ERROR_COLUMN` (a virtual unit with a truth).
+
+    Raises
+    ------
+    BoresightError
+        The file cannot be opened for writing (naming it).
+
+    Rows are buffered and written to the OS at :meth:`flush`, at least once per
+    ``flush_every`` rows, and on :meth:`close` (which ``with`` calls on every exit
+    path, so a Ctrl-C or an error leaves a complete log of the ticks that ran).
+    A disk that fills is one error naming the rows kept (see :class:`CsvLog`).
+    """
+
+    def __init__(self, path: str | os.PathLike, flush_every: int = 100,
+                 true_error: bool = False):
+        super().__init__(path, "tick log",
+                         COLUMNS + ((TRUE_ERROR_COLUMN,) if true_error else ()), flush_every)
+        self._true_error = true_error
+
+    def write(self, record: TickRecord) -> None:
+        """Append one row for ``record``."""
+        if record.present_ticks is None:
+            present: tuple = ("", "", "", "")
+        else:
+            present = (int(record.present_ticks[0]), int(record.present_ticks[1]),
+                       repr(float(record.present_rad[0])), repr(float(record.present_rad[1])))
+        target: tuple = (("", "", "") if record.target_direction is None
+                          else tuple(repr(float(v)) for v in record.target_direction))
+        if self._true_error:
+            target += ("" if record.true_error_rad is None
+                       else repr(math.degrees(record.true_error_rad)),)
+        self.write_row((repr(float(record.t_s)), repr(float(record.cmd_rad[0])),
+                        repr(float(record.cmd_rad[1])), int(record.goal_ticks[0]),
+                        int(record.goal_ticks[1])) + present + target)
 
 
 def read_tick_log(path: str | os.PathLike) -> dict[str, np.ndarray]:

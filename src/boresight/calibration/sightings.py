@@ -25,14 +25,14 @@ file back.
 from __future__ import annotations
 
 import csv
-import io
 import math
 import os
 from dataclasses import dataclass
 
 import numpy as np
 
-from boresight.errors import BoresightError, ConfigError
+from boresight.errors import ConfigError
+from boresight.telemetry import CsvLog
 
 COLUMNS = ("name", "kind", "x", "y", "z", "pan_deg", "tilt_deg", "pan_ticks", "tilt_ticks",
            "right_deg", "up_deg")
@@ -67,50 +67,27 @@ class Sighting:
     offsets_rad: tuple[float, float] = (0.0, 0.0)
 
 
-class SightingWriter:
-    """A sightings CSV at ``path`` (header written on open), one flushed row per sighting.
+class SightingWriter(CsvLog):
+    """A sightings CSV at ``path`` (:data:`COLUMNS`, header written on open), each
+    sighting handed to the OS as it is recorded; a context manager.
 
     Raises
     ------
     BoresightError
-        The file cannot be opened for writing (naming it).
+        The file cannot be opened for writing, or the disk fills (naming it).
     """
 
     def __init__(self, path: str | os.PathLike):
-        self.path = os.fspath(path)
-        try:
-            self._file: io.TextIOWrapper | None = open(  # noqa: SIM115 - closed in close()
-                self.path, "w", newline="", encoding="utf-8")
-        except OSError as error:
-            raise BoresightError(f"{self.path}: cannot write sightings: "
-                                 f"{error.strerror}") from None
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(COLUMNS)
-        self._file.flush()
-        self.rows = 0
+        super().__init__(path, "sightings", COLUMNS, flush_every=1)
 
     def write(self, sighting: Sighting) -> None:
         """Append one sighting (and hand it to the OS)."""
-        self._writer.writerow(
+        self.write_row(
             (sighting.name, KINDS[sighting.is_direction],
              *(repr(float(v)) for v in sighting.target),
              *(repr(math.degrees(float(v))) for v in sighting.angles_rad),
              *(int(t) for t in sighting.ticks),
              *(repr(math.degrees(float(v))) for v in sighting.offsets_rad)))
-        self._file.flush()
-        self.rows += 1
-
-    def close(self) -> None:
-        """Close the file (idempotent)."""
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
-    def __enter__(self) -> SightingWriter:
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        self.close()
 
 
 def read_sightings(path: str | os.PathLike) -> list[Sighting]:

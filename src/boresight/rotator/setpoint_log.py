@@ -20,7 +20,6 @@ columns (:data:`COLUMNS`):
 from __future__ import annotations
 
 import csv
-import io
 import math
 import os
 from pathlib import Path
@@ -29,6 +28,7 @@ import numpy as np
 
 from boresight.errors import BoresightError
 from boresight.rotator.setpoints import Reference
+from boresight.telemetry import CsvLog
 
 COLUMNS = ("t_s", "az_deg", "el_deg", "pan_goal_rad", "tilt_goal_rad", "steady",
            "pan_rate_rad_s", "tilt_rate_rad_s")
@@ -39,26 +39,18 @@ def setpoint_log_path(tick_log_path: str | os.PathLike) -> Path:
     return Path(tick_log_path).with_suffix(".setpoints.csv")
 
 
-class SetpointLog:
-    """A CSV setpoint log at ``path`` (header written on open); a context manager
-    that closes (and so flushes) on every exit path.
+class SetpointLog(CsvLog):
+    """A CSV setpoint log at ``path`` (:data:`COLUMNS`, header written on open); a
+    context manager that closes (and so flushes) on every exit path.
 
     Raises
     ------
     BoresightError
-        The file cannot be opened for writing (naming it).
+        The file cannot be opened for writing, or the disk fills (naming it).
     """
 
     def __init__(self, path: str | os.PathLike):
-        self.path = os.fspath(path)
-        try:
-            self._file: io.TextIOWrapper | None = open(  # noqa: SIM115 - closed in close()
-                self.path, "w", newline="", encoding="utf-8")
-        except OSError as error:
-            raise BoresightError(f"{self.path}: cannot write setpoint log: "
-                                 f"{error.strerror}") from None
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(COLUMNS)
+        super().__init__(path, "setpoint log", COLUMNS, flush_every=100)
 
     def write(self, t_s: float, az_rad: float, el_rad: float,
               reference: Reference | None) -> None:
@@ -68,20 +60,8 @@ class SetpointLog:
         else:
             outcome = (*(repr(float(v)) for v in reference.goal_rad), int(reference.steady),
                        *(repr(float(v)) for v in reference.rate_rad_s))
-        self._writer.writerow((repr(float(t_s)), repr(math.degrees(az_rad)),
-                               repr(math.degrees(el_rad)), *outcome))
-
-    def close(self) -> None:
-        """Flush and close (idempotent)."""
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
-    def __enter__(self) -> SetpointLog:
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        self.close()
+        self.write_row((repr(float(t_s)), repr(math.degrees(az_rad)),
+                        repr(math.degrees(el_rad)), *outcome))
 
 
 def read_setpoint_log(path: str | os.PathLike) -> dict[str, np.ndarray]:
