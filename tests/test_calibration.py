@@ -17,6 +17,7 @@ from boresight.calibration.sightings import Sighting, SightingWriter, read_sight
 from boresight.calibration.targets import KnownTarget, load_targets
 from boresight.errors import BoresightError, ConfigError, UsageError
 from boresight.pointing_model import CalibratedPanTilt, PointingTerms, offsets_from_vector
+from boresight.targets import Site
 
 D = math.radians
 LIMITS = ((D(-170), D(170)), (D(-60), D(85)))
@@ -29,7 +30,7 @@ TRUTH = PointingTerms(mount_rpy_rad=(D(1.5), D(-1.0), D(2.0)), pan_zero_rad=D(3.
 
 
 def test_targets_from_toml_and_csv_points_and_directions(tmp_path):
-    site = config.SiteSettings(heading_rad=D(90.0))  # world +x is east
+    site = Site(heading_rad=D(90.0))  # world +x is east
     toml = tmp_path / "t.toml"
     toml.write_text('[[targets]]\nname = "mast"\npoint_m = [3, 1, 0.5]\n'
                     '[[targets]]\naz_deg = 90.0\nel_deg = 30.0\n')
@@ -64,14 +65,13 @@ def test_bad_targets_say_file_entry_and_what(tmp_path, name, text, says):
     path = tmp_path / name
     path.write_text(text)
     with pytest.raises(ConfigError) as caught:
-        load_targets(path, config.SiteSettings())
+        load_targets(path, Site())
     assert str(path) in str(caught.value) and says in str(caught.value)
 
 
 def test_geodetic_targets_go_through_the_site():
     pytest.importorskip("pymap3d")
-    site = config.SiteSettings(heading_rad=0.0, latitude_rad=D(48.0), longitude_rad=D(11.0),
-                               altitude_m=500.0)
+    site = Site(heading_rad=0.0, latitude_deg=48.0, longitude_deg=11.0, altitude_m=500.0)
     path = Path(__file__).parent / "data" / "geo_targets.csv"
     tower, = load_targets(path, site)
     # 0.001 deg of latitude north is ~111 m along world +x (heading 0: +x north).

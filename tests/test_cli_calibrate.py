@@ -229,12 +229,12 @@ def test_centring_by_hand_through_a_terminal(tmp_path):
 def _goals(targets_path: Path) -> list[np.ndarray]:
     """Where the config's model aims at each target of a file (rad), from (0, 0) on."""
     from boresight.calibration.targets import load_targets
-    from boresight.unit import pantilt_from_settings
+    from boresight.unit import pantilt_from_settings, site_from_settings
 
     settings = config.load(UNIT)
     pantilt = pantilt_from_settings(settings)
     goals, near = [], np.zeros(2)
-    for target in load_targets(targets_path, settings.site):
+    for target in load_targets(targets_path, site_from_settings(settings)):
         near = pantilt.solve(target.position, near=near)
         goals.append(near)
     return goals

@@ -30,8 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from boresight import azel, config
+from boresight import config
 from boresight.errors import ConfigError
+from boresight.targets import Site
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -63,33 +64,19 @@ class KnownTarget:
     is_direction: bool = False
 
 
-def world_from_enu(heading_rad: float) -> np.ndarray:
-    """The rotation (3, 3) from a site's East-North-Up frame into the unit's world frame."""
-    east, north = azel.direction_from_azel([[math.pi / 2, 0.0], [0.0, 0.0]], heading_rad)
-    return np.column_stack((east, north, (0.0, 0.0, 1.0)))
-
-
 class _TargetMaker:
     """Turns one entry's fields into a :class:`KnownTarget` through the config's site."""
 
-    def __init__(self, site: config.SiteSettings, path: str):
+    def __init__(self, site: Site, path: str):
         self.site = site
         self.path = path
-        self._frame = None
 
     def point_from_geodetic(self, lat_deg: float, lon_deg: float, alt_m: float,
                             where: str) -> np.ndarray:
-        if self.site.latitude_rad is None:
-            raise ConfigError("geodetic targets need the site's position: set [site] "
-                              "latitude_deg and longitude_deg in the config", self.path, where)
-        if self._frame is None:
-            from boresight import geodesy
-
-            self._frame = geodesy.LocalFrame(math.degrees(self.site.latitude_rad),
-                                             math.degrees(self.site.longitude_rad),
-                                             self.site.altitude_m)
-        enu = self._frame.enu_from_geodetic(lat_deg, lon_deg, alt_m)
-        return world_from_enu(self.site.heading_rad) @ enu
+        try:
+            return self.site.point_from_geodetic(lat_deg, lon_deg, alt_m)
+        except ConfigError as error:  # the site has no position: say which entry wanted one
+            raise ConfigError(str(error), self.path, where) from None
 
     def make(self, name: str, values: dict[str, float], where: str) -> KnownTarget:
         """The target of the one complete key group in ``values`` (key -> number)."""
@@ -106,9 +93,8 @@ class _TargetMaker:
             if not -90.0 <= el_deg <= 90.0:
                 raise ConfigError(f"el_deg must be in [-90, 90], got {el_deg:g}", self.path,
                                   where)
-            direction = azel.direction_from_azel((math.radians(az_deg), math.radians(el_deg)),
-                                                 self.site.heading_rad)
-            return KnownTarget(name, direction, is_direction=True)
+            direction = self.site.direction_from_azel(math.radians(az_deg), math.radians(el_deg))
+            return KnownTarget(name, direction.vector, is_direction=True)
         if not -90.0 <= values["lat_deg"] <= 90.0:
             raise ConfigError(f"lat_deg must be in [-90, 90], got {values['lat_deg']:g}",
                               self.path, where)
@@ -116,7 +102,7 @@ class _TargetMaker:
             values["lat_deg"], values["lon_deg"], values["alt_m"], where))
 
 
-def load_targets(path: str | os.PathLike, site: config.SiteSettings) -> list[KnownTarget]:
+def load_targets(path: str | os.PathLike, site: Site) -> list[KnownTarget]:
     """The known targets of a TOML (``.toml``) or CSV file.
 
     Raises

@@ -30,6 +30,7 @@ from boresight.unit import (
     open_unit,
     pantilt_from_settings,
     pointing_terms_from_settings,
+    site_from_settings,
     truth_behind,
     truth_bus,
 )
@@ -107,7 +108,7 @@ def run_collect(args: argparse.Namespace) -> int:
         raise UsageError("boresight calibrate collect: --auto needs the virtual unit's camera: "
                          "port 'sim' or 'inprocess' and a [sim.truth] in the config (or "
                          "--observer CMD)")
-    targets = load_targets(args.targets, settings.site)
+    targets = load_targets(args.targets, site_from_settings(settings))
     observer = None if args.auto or interactive else collecting.CommandObserver(args.observer)
     stream = sys.stderr if args.json else sys.stdout
 
