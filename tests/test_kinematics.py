@@ -169,9 +169,20 @@ def test_solve_forward_round_trip_and_near_picks_its_branch(pantilt, data):
     assert residual < 1e-9 and along > 0
     pantilt.check_limits(solved)
     nearest = pantilt.solve(target, near=angles)
-    np.testing.assert_allclose(nearest, angles, atol=1e-9)
+    assert ray_residual_m(pantilt, nearest, target)[0] < 1e-9
+    tolerance_rad = 1e-9 if double_root_gap_m(pantilt, target) > 1e-6 else 1e-7
+    np.testing.assert_allclose(nearest, angles, atol=tolerance_rad)
     # The default near is (0, 0): no reachable solution is nearer to it.
-    assert np.hypot(*solved) <= np.hypot(*angles) + 1e-9
+    assert np.hypot(*solved) <= np.hypot(*angles) + tolerance_rad
+
+
+def double_root_gap_m(pantilt: PanTilt, target) -> float:
+    """How far a target is from where the front and flipped branches meet, m: its distance
+    from the pan axis beyond the lateral offset. Near 0 the pan's sensitivity to the
+    target's rounding (1e-16 m) grows like a square root, to ~1e-8 rad."""
+    in_mount = np.linalg.solve(pantilt.world_from_mount, np.append(target, 1.0))[:3]
+    lateral_m = pantilt.tilt_axis_in_pan[1] + pantilt.boresight_in_tilt[1]
+    return math.sqrt(max(in_mount[0] ** 2 + in_mount[1] ** 2 - lateral_m ** 2, 0.0))
 
 
 @PROPERTY
@@ -283,6 +294,21 @@ def test_target_on_the_pan_axis_takes_the_preferred_pan():
     pantilt = unit(tilt_axis=(0, 0, 0.045), boresight=(0.0, 0.0, 0.0), tilt_limits_deg=(-90, 90))
     angles = pantilt.solve([0.0, 0.0, 3.0], near=[0.5, 1.0])
     np.testing.assert_allclose(angles, [0.5, math.pi / 2], atol=1e-12)
+
+
+def test_a_target_or_direction_overhead_through_a_turned_mount_keeps_the_preferred_pan():
+    # The mount's rotation leaves ~1e-17 of rounding in the horizontal part of a target
+    # straight above: that must not decide the pan (it would whip round at the zenith).
+    mount = geometry.transform_from(geometry.matrix_from_rpy([0.0, 0.0, 1.0]), [0.0, 1.0, 0.0])
+    pantilt = unit(tilt_axis=(0, 0, 0.045), boresight=(0.0, 0.0, 0.0), tilt_limits_deg=(-90, 90),
+                   world_from_mount=mount)
+    overhead = mount[:3, :3] @ [0.0, 0.0, 1.0]
+    for near_pan in (-1.2, 0.4, 2.5):
+        np.testing.assert_allclose(pantilt.solve(mount[:3, 3] + 3.0 * overhead,
+                                                 near=[near_pan, 1.0]),
+                                   [near_pan, math.pi / 2], atol=1e-12)
+        np.testing.assert_allclose(pantilt.solve_direction(overhead, near=[near_pan, 1.0]),
+                                   [near_pan, math.pi / 2], atol=1e-12)
 
 
 def test_solve_with_a_boresight_behind_the_tilt_axis():

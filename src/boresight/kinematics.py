@@ -60,6 +60,9 @@ CLAMP_TIE_RAD = 1e-12
 #: How far out :meth:`PanTilt.solve_direction` puts a point to clamp a direction, m.
 FAR_M = 1e9
 #: A boresight with |cos tilt| below this is vertical: no pan rate follows a direction.
+#: Likewise a direction (or a target, seen from the mount origin) this close to the
+#: pan axis, in rad, is on it: any pan points there to 1e-12 rad, so the pan nearest
+#: ``near`` is taken, not one that the rounding of its coordinates would decide.
 VERTICAL_COS = 1e-12
 _JOINTS = ("pan", "tilt")
 #: ``near`` (and the joint limits) smaller than this, rad, cannot overflow a branch's
@@ -311,7 +314,8 @@ class PanTilt:
             raise GeometryError(f"angles_from_direction: zero direction "
                                 f"{direction[index].tolist()}"
                                 + (f" at index {index}" if index else ""))
-        pan = np.where(horizontal > 0, np.arctan2(direction[..., 1], direction[..., 0]), near_pan)
+        vertical = horizontal <= VERTICAL_COS * np.abs(direction[..., 2])
+        pan = np.where(vertical, near_pan, np.arctan2(direction[..., 1], direction[..., 0]))
         tilt = np.arctan2(direction[..., 2], horizontal)
         best_pan = best_tilt = best_cost = None
         for pan_b, tilt_b in ((pan, tilt), (pan + math.pi, math.pi - tilt)):
@@ -501,18 +505,18 @@ class PanTilt:
         last = theta + TWO_PI * ops.floor((hi + LIMIT_TOL_RAD - theta) / TWO_PI)
         return ops.minimum(ops.maximum(nearest, first), last), first <= last
 
-    def _pan_roots(self, px, py, near_pan, ops, lateral_m):
+    def _pan_roots(self, px, py, pz, near_pan, ops, lateral_m):
         """Both pans whose tilt plane holds the target: ``(pan_of, q_x)`` each.
 
-        ``px, py``: the target in the mount frame; ``q_x`` is its x in the pan
+        ``px, py, pz``: the target in the mount frame; ``q_x`` is its x in the pan
         frame (NaN where the target is inside the lateral offset ``lateral_m``);
         ``pan_of()`` computes the pan (an atan2: only for a branch still wanted).
         """
         r2 = px * px + py * py
         g = ops.sqrt(r2 - lateral_m * lateral_m if lateral_m else r2)
         if lateral_m == 0.0:
-            # On the pan axis every pan is a solution: take the preferred one.
-            on_axis = r2 == 0.0
+            # On the pan axis (to VERTICAL_COS) every pan is a solution: take the preferred one.
+            on_axis = r2 <= VERTICAL_COS * VERTICAL_COS * (r2 + pz * pz)
             pan_on_axis = ops.minimum(ops.maximum(near_pan, self.pan_limits[0]),
                                       self.pan_limits[1])
         for front in (True, False):
@@ -566,7 +570,7 @@ class PanTilt:
         a, b = offsets
         w_z = pz - a[2]
         skip_behind = in_tilt_limits and self._tilt_in_front
-        for pan_of, q_x in self._pan_roots(px, py, near_pan, ops, a[1] + b[1]):
+        for pan_of, q_x in self._pan_roots(px, py, pz, near_pan, ops, a[1] + b[1]):
             w_x = q_x - a[0] if a[0] else q_x
             if skip_behind and b[0] >= 0.0 and ops.all(w_x < -2.0 * abs(b[2])):
                 # Then |w_x| h > 2 |w_z b_z| and atan2's x, w_x h + w_z b_z, is < 0 (or NaN)
@@ -719,6 +723,18 @@ class PanTilt:
         missing = np.isnan(angles[..., 0])
         if not clamp:
             if np.any(missing):
+                # An exact branch just beyond a limit, by the rounding of a target next
+                # to the pan axis, is still a solution if the limit points at it.
+                angles = angles.copy()
+                limit = self._clamped(self._to_mount(target[missing]),
+                                      self._near_rows(near_arr, missing)[missing])
+                pose = self.forward(limit[:, 0], limit[:, 1])
+                range_m = np.sum(pose[:, :3, 0] * (target[missing] - pose[:, :3, 3]), axis=-1)
+                hit = ((self.pointing_error(limit, target[missing]) <= CLAMP_TIE_RAD)
+                       & (range_m > MIN_RANGE_M))
+                angles[missing] = np.where(hit[:, None], limit, math.nan)
+                missing = np.isnan(angles[..., 0])
+            if np.any(missing):
                 index = tuple(int(i) for i in np.argwhere(missing)[0])
                 row_near = None if near_arr is None else np.broadcast_to(
                     near_arr, missing.shape + (2,))[index]
@@ -726,10 +742,14 @@ class PanTilt:
             return angles
         if np.any(missing):
             angles = angles.copy()
-            near_rows = np.broadcast_to(np.zeros(2) if near_arr is None else near_arr,
-                                        missing.shape + (2,))
-            angles[missing] = self._clamped(self._to_mount(target[missing]), near_rows[missing])
+            angles[missing] = self._clamped(self._to_mount(target[missing]),
+                                            self._near_rows(near_arr, missing)[missing])
         return angles, self.pointing_error(angles, target)
+
+    @staticmethod
+    def _near_rows(near: np.ndarray | None, missing: np.ndarray) -> np.ndarray:
+        """``near`` (default (0, 0)) broadcast to one row per target, shape missing.shape + (2,)."""
+        return np.broadcast_to(np.zeros(2) if near is None else near, missing.shape + (2,))
 
     def _clamped(self, target_in_mount: np.ndarray, near: np.ndarray) -> np.ndarray:
         """Reachable angles (k, 2) pointing best at unreachable mount-frame targets (k, 3).
@@ -742,7 +762,7 @@ class PanTilt:
         _, _, a, b = self._scalar_constants
         pan_wraps, tilt_wraps = self._wraps
         candidates = []
-        for pan_of, _ in self._pan_roots(px, py, near[:, 0], _ClampOps, a[1] + b[1]):
+        for pan_of, _ in self._pan_roots(px, py, pz, near[:, 0], _ClampOps, a[1] + b[1]):
             pan = self._clamp_angle(pan_of(), self.pan_limits, pan_wraps, near[:, 0])
             # The ray lies in the pan frame's plane y = a_y + b_y: for this pan the
             # tilt through the target's projection on that plane points (nearly) best.

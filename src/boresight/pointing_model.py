@@ -40,7 +40,7 @@ import numpy as np
 
 from boresight import geometry
 from boresight.errors import GeometryError
-from boresight.kinematics import TWO_PI, PanTilt
+from boresight.kinematics import TWO_PI, VERTICAL_COS, PanTilt
 
 #: The Newton refinement of a solve stops once its step is below this, rad.
 REFINE_TOL_RAD = 1e-13
@@ -335,7 +335,7 @@ class CalibratedPanTilt(PanTilt):
             # The boresight Rx(s) Ry(-T) Rz(c) x before the pan turns it.
             w_x = math.cos(c) * np.cos(tilt)
             w_y = math.cos(s) * math.sin(c) - math.sin(s) * math.cos(c) * np.sin(tilt)
-            pan = np.where(horizontal > 0, u_azimuth - np.arctan2(w_y, w_x),
+            pan = np.where(horizontal > VERTICAL_COS, u_azimuth - np.arctan2(w_y, w_x),
                            near_pan - self.pan_zero_rad)
             pan = pan + self.pan_zero_rad
             tilt = tilt + self.tilt_zero_rad
