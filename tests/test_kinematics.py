@@ -170,7 +170,10 @@ def test_solve_forward_round_trip_and_near_picks_its_branch(pantilt, data):
     pantilt.check_limits(solved)
     nearest = pantilt.solve(target, near=angles)
     assert ray_residual_m(pantilt, nearest, target)[0] < 1e-9
-    tolerance_rad = 1e-9 if double_root_gap_m(pantilt, target) > 1e-6 else 1e-7
+    # The target's rounding (~1e-16 m per metre) turns the pan by that over its distance
+    # from the pan axis (beyond the lateral offset): a target next to the axis has any pan.
+    tolerance_rad = 1e-9 + 1e-14 * (1.0 + range_m) / max(double_root_gap_m(pantilt, target),
+                                                         1e-300)
     np.testing.assert_allclose(nearest, angles, atol=tolerance_rad)
     # The default near is (0, 0): no reachable solution is nearer to it.
     assert np.hypot(*solved) <= np.hypot(*angles) + tolerance_rad
@@ -178,8 +181,7 @@ def test_solve_forward_round_trip_and_near_picks_its_branch(pantilt, data):
 
 def double_root_gap_m(pantilt: PanTilt, target) -> float:
     """How far a target is from where the front and flipped branches meet, m: its distance
-    from the pan axis beyond the lateral offset. Near 0 the pan's sensitivity to the
-    target's rounding (1e-16 m) grows like a square root, to ~1e-8 rad."""
+    from the pan axis beyond the lateral offset (the plain distance without one)."""
     in_mount = np.linalg.solve(pantilt.world_from_mount, np.append(target, 1.0))[:3]
     lateral_m = pantilt.tilt_axis_in_pan[1] + pantilt.boresight_in_tilt[1]
     return math.sqrt(max(in_mount[0] ** 2 + in_mount[1] ** 2 - lateral_m ** 2, 0.0))

@@ -6,6 +6,7 @@ import pytest
 
 from boresight import dynamixel, unit
 from boresight.errors import ConfigError
+from boresight.sim import VirtualBus
 
 
 @pytest.mark.parametrize("port", [None, ""])
@@ -22,6 +23,21 @@ def test_any_other_name_is_a_serial_device_as_given(unit_settings):
         assert transport == unit.Transport("/dev/ttyUSB77")
         assert (transport.reply_margin_ms, transport.open_serial, transport.sim) == (
             None, None, None)
+
+
+def test_a_pty_or_a_link_to_one_gets_the_virtual_bus_allowance(tmp_path, unit_settings):
+    settings = unit_settings()
+    with VirtualBus(settings.sim, settings.bus.baud) as bus:
+        link = tmp_path / "ttyDXL"
+        link.symlink_to(bus.port)
+        for name in (bus.port, str(link)):
+            with unit.open_transport(settings, name) as transport:
+                assert transport == unit.Transport(name, unit.SIM_REPLY_MARGIN_MS)
+        with unit.driver_from_settings(settings, str(link)) as driver:
+            assert driver.read_present() is not None
+            port = driver.bus.port_handler
+            assert port.packet_timeout == pytest.approx(
+                port.tx_time_per_byte * (11 + 14) * 2 + unit.SIM_REPLY_MARGIN_MS)
 
 
 def test_reply_timeout_on_the_virtual_bus_outlasts_a_loaded_machine(unit_settings):

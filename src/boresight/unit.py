@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -26,6 +27,8 @@ from boresight.telemetry import TickLog
 #: Allowance past a reply's wire time on a virtual bus the root spawned, ms: a servo
 #: there never answers late, so only a dropped reply (a fault) waits this long.
 SIM_REPLY_MARGIN_MS = 250.0
+#: Where Linux puts the slave ends of pseudo-terminals.
+PTY_FOLDER = "/dev/pts/"
 
 #: The config key (under ``joints.<name>``) each :class:`dynamixel.JointSpec` field comes from.
 _JOINT_KEYS = {"model": "model", "zero_ticks": "zero_ticks", "max_rad": "max_deg"}
@@ -86,7 +89,15 @@ class Transport(dynamixel.PortLink):
 
 def _serial_device(settings: config.Settings, port: str, stack: contextlib.ExitStack
                    ) -> Transport:
-    """A device as named (``/dev/ttyUSB0``, ``COM3``, a pty someone else serves)."""
+    """A device as named (``/dev/ttyUSB0``, ``COM3``, a pty someone else serves).
+
+    A pty (``/dev/pts/N``, or a link to one) is served by a program on this host, a
+    virtual bus or a bridge: its replies wait for that program to be scheduled, not
+    for an adapter's latency timer, so it gets the allowance of a virtual bus
+    (:data:`SIM_REPLY_MARGIN_MS`); a busy machine is then not taken for lost replies.
+    """
+    if os.path.realpath(port).startswith(PTY_FOLDER):
+        return Transport(port, SIM_REPLY_MARGIN_MS)
     return Transport(port)
 
 
