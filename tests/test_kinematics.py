@@ -313,6 +313,21 @@ def test_a_target_or_direction_overhead_through_a_turned_mount_keeps_the_preferr
                                    [near_pan, math.pi / 2], atol=1e-12)
 
 
+def test_a_branch_past_a_limit_by_rounding_alone_is_solved_at_the_limit():
+    # A target 1e-10 m from the pan axis: the 1e-16 of its rounding turns the exact pan
+    # 1e-6 rad past the limit of 0, where the limit itself points at it to 1e-16 rad.
+    mount = geometry.transform_from(geometry.matrix_from_rpy([1.0, 0.0, 0.0]), [0.0, 0.0, 0.0])
+    pantilt = unit(pan_limits_deg=(0, 20), tilt_limits_deg=(-90, -70), tilt_axis=(0, 0, 0),
+                   boresight=(0.0, 0.0, 1e-10), world_from_mount=mount)
+    pose = pantilt.forward(0.0, -math.pi / 2)
+    target = pose[:3, 3] + 1.5 * pose[:3, 0]
+    for angles in (pantilt.solve(target), pantilt.solve([target, target])[1]):
+        assert ray_residual_m(pantilt, angles, target)[0] < 1e-12
+        pantilt.check_limits(angles)
+    with pytest.raises(UnreachableTarget, match="pan would need -1.000 deg"):
+        pantilt.solve(mount[:3, :3] @ [math.cos(-DEG), math.sin(-DEG), -0.1])
+
+
 def test_solve_with_a_boresight_behind_the_tilt_axis():
     pantilt = unit(tilt_axis=(0, 0, 0), boresight=(-0.2, 0.0, 0.05), tilt_limits_deg=(-180, 180),
                    pan_limits_deg=(-180, 180))

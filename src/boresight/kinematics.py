@@ -726,13 +726,8 @@ class PanTilt:
                 # An exact branch just beyond a limit, by the rounding of a target next
                 # to the pan axis, is still a solution if the limit points at it.
                 angles = angles.copy()
-                limit = self._clamped(self._to_mount(target[missing]),
-                                      self._near_rows(near_arr, missing)[missing])
-                pose = self.forward(limit[:, 0], limit[:, 1])
-                range_m = np.sum(pose[:, :3, 0] * (target[missing] - pose[:, :3, 3]), axis=-1)
-                hit = ((self.pointing_error(limit, target[missing]) <= CLAMP_TIE_RAD)
-                       & (range_m > MIN_RANGE_M))
-                angles[missing] = np.where(hit[:, None], limit, math.nan)
+                angles[missing] = self._at_a_limit(self._to_mount(target[missing]),
+                                                   self._near_rows(near_arr, missing)[missing])
                 missing = np.isnan(angles[..., 0])
             if np.any(missing):
                 index = tuple(int(i) for i in np.argwhere(missing)[0])
@@ -745,6 +740,24 @@ class PanTilt:
             angles[missing] = self._clamped(self._to_mount(target[missing]),
                                             self._near_rows(near_arr, missing)[missing])
         return angles, self.pointing_error(angles, target)
+
+    def _at_a_limit(self, target_in_mount: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """The exact branches beyond a limit, clipped into the limits, that still point at
+        the targets (k, 3) to :data:`CLAMP_TIE_RAD`: a branch out only by the rounding of a
+        target next to the pan axis (where the pan is all but free). (k, 2), NaN where none."""
+        px, py, pz = target_in_mount.T
+        _, _, a, b = self._scalar_constants
+        pan_wraps, tilt_wraps = self._wraps
+        found = np.full((len(px), 2), math.nan)
+        for pan, tilt, range_m in self._branches(px, py, pz, near[:, 0], _ArrayOps, (a, b)):
+            pan, _ = self._into_limits(pan, self.pan_limits, pan_wraps, near[:, 0], _ArrayOps)
+            tilt, _ = self._into_limits(tilt, self.tilt_limits, tilt_wraps, near[:, 1], _ArrayOps)
+            pan, tilt = np.clip(pan, *self.pan_limits), np.clip(tilt, *self.tilt_limits)
+            with np.errstate(invalid="ignore"):
+                hit = ((self._pointing_error_in_mount(pan, tilt, target_in_mount) <= CLAMP_TIE_RAD)
+                       & (range_m > MIN_RANGE_M) & np.isnan(found[:, 0]))
+            found[hit] = np.stack((pan, tilt), axis=-1)[hit]
+        return found
 
     @staticmethod
     def _near_rows(near: np.ndarray | None, missing: np.ndarray) -> np.ndarray:
