@@ -104,6 +104,13 @@ def test_a_goal_inside_the_limits_never_rounds_to_a_tick_outside_them(case):
     reached_rad = codec.ticks_to_rad(ticks)[:, 0]
     assert np.all(reached_rad >= spec.min_rad) and np.all(reached_rad <= spec.max_rad)
     assert np.all(np.abs(reached_rad - angles_rad) <= spec.model.rad_per_tick + 1e-12)
+    # One row at a time (a tick's path, in Python numbers) gives the same ticks,
+    # half ticks included (both round half to even).
+    half_rad = codec.ticks_to_rad(ticks + 0.5)[:, 0]
+    inside = (half_rad >= spec.min_rad) & (half_rad <= spec.max_rad)
+    for angle in np.concatenate([angles_rad, half_rad[inside]]):
+        np.testing.assert_array_equal(codec.goal_ticks(np.array([angle])),
+                                      codec.goal_ticks(np.array([[angle]]))[0])
     # The tick range is exactly the ticks inside: one more either way is outside.
     beyond_rad = codec.ticks_to_rad(np.array([[codec.min_ticks[0] - 1], [codec.max_ticks[0] + 1]]))
     assert not spec.min_rad <= beyond_rad[0, 0] <= spec.max_rad

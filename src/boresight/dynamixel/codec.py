@@ -118,6 +118,13 @@ class JointCodec:
         self.max_ticks = np.array([hi for _, hi in ranges], dtype=np.int64)
         for index in range(len(self.joints)):
             self._check_tick_range(index)
+        #: Per joint, as Python numbers for one row of angles (a tick's own conversion,
+        #: where numpy's per-call cost is most of the time): (min_rad, max_rad, zero,
+        #: ticks_per_rad, min_ticks, max_ticks).
+        self._row_constants = tuple(zip(self._min_rad.tolist(), self._max_rad.tolist(),
+                                        self._zero.tolist(), self._ticks_per_rad.tolist(),
+                                        self.min_ticks.tolist(), self.max_ticks.tolist(),
+                                        strict=True))
 
     def _inside(self, index: int, tick: int) -> bool:
         """Whether ``tick``'s angle (as :meth:`ticks_to_rad` computes it) is in the limits."""
@@ -180,6 +187,10 @@ class JointCodec:
             An angle is outside its joint's limits, or not finite; names the joint
             and the excess.
         """
+        if isinstance(angles_rad, np.ndarray) and angles_rad.shape == (len(self.joints),):
+            ticks = self._row_ticks(angles_rad.tolist())
+            if ticks is not None:
+                return np.array(ticks, dtype=np.int64)
         angles = np.asarray(angles_rad, dtype=float)
         if angles.shape[-1:] != (len(self.joints),):
             raise ValueError(f"angles must have shape (..., {len(self.joints)}), "
@@ -189,6 +200,17 @@ class JointCodec:
             raise self._unreachable(angles, inside)
         ticks = np.rint(self._zero + angles * self._ticks_per_rad).astype(np.int64)
         return np.clip(ticks, self.min_ticks, self.max_ticks)
+
+    def _row_ticks(self, angles: list) -> list[int] | None:
+        """One row of angles -> ticks, the same arithmetic as the array path's (round is
+        np.rint's half-to-even); None if an angle is outside its limits (or not a number)."""
+        ticks = []
+        for angle, (lo, hi, zero, ticks_per_rad, min_tick, max_tick) in zip(
+                angles, self._row_constants):
+            if not lo <= angle <= hi:  # NaN compares False: outside
+                return None
+            ticks.append(min(max(round(zero + angle * ticks_per_rad), min_tick), max_tick))
+        return ticks
 
     def _unreachable(self, angles: np.ndarray, inside: np.ndarray) -> UnreachableTarget:
         n = len(self.joints)
