@@ -269,8 +269,12 @@ def test_fit_writes_a_plot_and_refuses_terms_it_cannot_separate(tmp_path, capsys
                      str(plot), "--terms", "pan_zero_deg,tilt_zero_deg"])
     out, err = capsys.readouterr()
     assert code == 0, err
-    assert plot.stat().st_size > 10_000
+    assert plot.read_bytes().startswith(b"\x89PNG") and plot.stat().st_size > 10_000
     assert "2 terms fitted" in out and "worst sighting: #" in out
+    assert cli.main(["calibrate", "fit", str(sightings), "--config", str(UNIT), "--plot",
+                     "/dev/full", "--terms", "pan_zero_deg,tilt_zero_deg"]) == 1
+    assert capsys.readouterr().err.endswith(
+        "error: /dev/full: cannot write the plot: No space left on device\n")
     assert re.search(r"residual RMS \d+\.\d+ deg before, \d+\.\d+ deg after", out)
     assert cli.main(["calibrate", "fit", str(sightings), "--config", str(UNIT), "--terms",
                      "mount_yaw_deg pan_zero_deg"]) == 2

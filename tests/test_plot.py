@@ -113,6 +113,18 @@ def test_plot_errors_name_the_file(tmp_path):
         plot.plot_log(log, tmp_path / "nowhere" / "t.png")
     with pytest.raises(BoresightError, match=r"t.bogus: cannot write the plot"):
         plot.plot_log(log, tmp_path / "t.bogus")
+    # /dev/full takes the open and fails the write, as a full disk does
+    with pytest.raises(BoresightError, match=r"^/dev/full: cannot write the plot: No space left"):
+        plot.plot_log(log, "/dev/full")
+
+
+def test_the_plot_verb_on_a_full_disk_is_one_line(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    log = write_log(tmp_path / "t.csv")
+    assert cli.main(["plot", str(log), "-o", "/dev/full"]) == 1
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err == (
+        "boresight plot: error: /dev/full: cannot write the plot: No space left on device\n")
 
 
 def test_plot_verb(tmp_path, capsys):

@@ -8,6 +8,7 @@ through its object API (no pyplot, no GUI backend), so plotting works headless.
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
@@ -56,6 +57,28 @@ def check_output(out_path: str | os.PathLike) -> None:
     except OSError as error:
         raise BoresightError(f"{path}: cannot write the plot: "
                              f"{error.strerror or error}") from None
+
+
+def save_figure(figure, out_path: str | os.PathLike) -> Path:
+    """Render ``figure`` (format from the extension; none means PNG) and write it to
+    ``out_path``. The image is rendered in memory and written here, so that a write that
+    fails (a full disk) is an error: matplotlib's own writer lets it pass.
+
+    Raises
+    ------
+    BoresightError
+        The image cannot be rendered or written; the message names the file.
+    """
+    path = Path(out_path)
+    image = io.BytesIO()
+    try:
+        figure.savefig(image, format=path.suffix[1:].lower() or "png", dpi=110)
+        with open(path, "wb") as file:
+            file.write(image.getbuffer())
+    except (OSError, ValueError) as error:
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+        raise BoresightError(f"{os.fspath(out_path)}: cannot write the plot: {reason}") from None
+    return path
 
 
 def tracking_error_deg(log: dict[str, np.ndarray]) -> np.ndarray:
@@ -135,8 +158,4 @@ def plot_log(log_path: str | os.PathLike, out_path: str | os.PathLike,
     worst_deg = np.nanmax(np.abs(error_deg)) if np.any(~np.isnan(error_deg)) else float("nan")
     figure.suptitle(f"{title or Path(log_path).name}: {t_s.size} ticks over "
                     f"{t_s[-1] - t_s[0]:.2f} s, max tracking error {worst_deg:.3f} deg")
-    try:
-        figure.savefig(out_path, dpi=110)
-    except (OSError, ValueError) as error:
-        raise BoresightError(f"{os.fspath(out_path)}: cannot write the plot: {error}") from None
-    return Path(out_path)
+    return save_figure(figure, out_path)

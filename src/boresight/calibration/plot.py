@@ -9,8 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from boresight.calibration.fit import FitResult
-from boresight.errors import BoresightError
-from boresight.plot import require_matplotlib
+from boresight.plot import require_matplotlib, save_figure
 
 
 def plot_residuals(result: FitResult, sightings, out_path: str | os.PathLike,
@@ -54,8 +53,4 @@ def plot_residuals(result: FitResult, sightings, out_path: str | os.PathLike,
                     f"{math.degrees(result.rms_before_rad):.4f} deg before, "
                     f"{math.degrees(result.rms_after_rad):.4f} deg after "
                     f"({len(result.terms)} terms)")
-    try:
-        figure.savefig(out_path, dpi=110)
-    except (OSError, ValueError) as error:
-        raise BoresightError(f"{os.fspath(out_path)}: cannot write the plot: {error}") from None
-    return Path(out_path)
+    return save_figure(figure, out_path)

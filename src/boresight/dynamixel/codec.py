@@ -206,7 +206,7 @@ class JointCodec:
         np.rint's half-to-even); None if an angle is outside its limits (or not a number)."""
         ticks = []
         for angle, (lo, hi, zero, ticks_per_rad, min_tick, max_tick) in zip(
-                angles, self._row_constants):
+                angles, self._row_constants, strict=True):
             if not lo <= angle <= hi:  # NaN compares False: outside
                 return None
             ticks.append(min(max(round(zero + angle * ticks_per_rad), min_tick), max_tick))
