@@ -20,7 +20,6 @@ from dynamixel_sdk.protocol2_packet_handler import (
     PKT_LENGTH_H,
     PKT_LENGTH_L,
     PKT_PARAMETER0,
-    Protocol2PacketHandler,
 )
 from dynamixel_sdk.robotis_def import (
     COMM_NOT_AVAILABLE,
@@ -33,6 +32,7 @@ from dynamixel_sdk.robotis_def import (
 )
 
 from boresight.codes import BROADCAST_ID, MAX_ID, STATUS_ALERT, HardwareError, StatusError
+from boresight.dynamixel.packet import PacketHandler
 from boresight.dynamixel.port import (
     SYSFS_USB_SERIAL,
     PortHandler,
@@ -146,7 +146,7 @@ class Bus:
         self.retries_spent = 0
         #: Servo IDs whose latest status packet carried the alert bit.
         self.alerts: set[int] = set()
-        self.packet_handler = Protocol2PacketHandler()
+        self.packet_handler = PacketHandler()
         self.port_handler: PortHandler | None = None
         self._clock_s = link.clock_s or time.monotonic
 
