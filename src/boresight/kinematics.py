@@ -749,14 +749,16 @@ class PanTilt:
         _, _, a, b = self._scalar_constants
         pan_wraps, tilt_wraps = self._wraps
         found = np.full((len(px), 2), math.nan)
-        for pan, tilt, range_m in self._branches(px, py, pz, near[:, 0], _ArrayOps, (a, b)):
-            pan, _ = self._into_limits(pan, self.pan_limits, pan_wraps, near[:, 0], _ArrayOps)
-            tilt, _ = self._into_limits(tilt, self.tilt_limits, tilt_wraps, near[:, 1], _ArrayOps)
-            pan, tilt = np.clip(pan, *self.pan_limits), np.clip(tilt, *self.tilt_limits)
-            with np.errstate(invalid="ignore"):
-                hit = ((self._pointing_error_in_mount(pan, tilt, target_in_mount) <= CLAMP_TIE_RAD)
-                       & (range_m > MIN_RANGE_M) & np.isnan(found[:, 0]))
-            found[hit] = np.stack((pan, tilt), axis=-1)[hit]
+        with np.errstate(invalid="ignore"):  # NaN where a branch does not exist
+            for pan, tilt, range_m in self._branches(px, py, pz, near[:, 0], _ArrayOps, (a, b)):
+                pan, _ = self._into_limits(pan, self.pan_limits, pan_wraps, near[:, 0],
+                                           _ArrayOps)
+                tilt, _ = self._into_limits(tilt, self.tilt_limits, tilt_wraps, near[:, 1],
+                                            _ArrayOps)
+                pan, tilt = np.clip(pan, *self.pan_limits), np.clip(tilt, *self.tilt_limits)
+                hit = ((self._pointing_error_in_mount(pan, tilt, target_in_mount)
+                        <= CLAMP_TIE_RAD) & (range_m > MIN_RANGE_M) & np.isnan(found[:, 0]))
+                found[hit] = np.stack((pan, tilt), axis=-1)[hit]
         return found
 
     @staticmethod
