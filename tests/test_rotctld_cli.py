@@ -138,11 +138,12 @@ def wait_until_still(unit: Rotctld) -> np.ndarray:
 def unit(tmp_path_factory):
     server = Rotctld(tmp_path_factory.mktemp("rotctld"))
     yield server
+    bus_alive = server.bus.alive  # for the message, if the server lost its bus
     try:
         server.assert_goals_within_limits()
     finally:
         code, err = server.stop()
-    assert code == cli.EXIT_TERMINATED, err
+    assert code == cli.EXIT_TERMINATED, f"{err} (the virtual bus process alive: {bus_alive})"
 
 
 def test_p_reports_the_measured_direction_and_the_goals_are_the_joint_angles(unit):
