@@ -8,6 +8,7 @@ import functools
 import logging
 import os
 import pty
+import select
 import threading
 import time
 from collections.abc import Callable
@@ -147,6 +148,46 @@ def test_a_write_larger_than_the_kernels_buffer_goes_out_whole():
         port.closePort()
         os.close(slave)
         os.close(master)
+
+
+def test_one_burst_holds_the_packets_until_a_reply_is_awaited_then_writes_them_at_once():
+    master, slave = pty.openpty()
+    port = dynamixel.PortHandler(os.ttyname(slave), 2.0)
+
+    def pending() -> bytes:
+        return os.read(master, 4096) if select.select([master], [], [], 0.05)[0] else b""
+
+    try:
+        assert port.openPort()
+        with port.one_burst():
+            assert port.writePort([1, 2, 3]) == 3 and port.writePort([4, 5]) == 2
+            assert pending() == b""  # held
+            port.setPacketTimeout(1)
+            assert port.readPort(1) == b""  # nobody answers; the packets went first
+            assert pending() == bytes([1, 2, 3, 4, 5])
+            port.writePort([6])
+        assert pending() == bytes([6])  # what is left goes out at the end of the block
+        port.writePort([7])
+        assert pending() == bytes([7])  # outside a burst: at once
+    finally:
+        port.closePort()
+        os.close(slave)
+        os.close(master)
+
+
+@pytest.mark.parametrize("port", ["sim", "inprocess"])
+def test_a_tick_in_one_burst_is_the_same_instructions_and_replies(port, unit_settings):
+    with driver_from_settings(unit_settings(), port) as driver:
+        bus = driver.link.sim
+        bus.clear_logs()
+        with driver.one_burst():
+            ticks = driver.write_goals([0.2, -0.1])
+            present = driver.read_present()
+        assert [entry[1:3] for entry in bus.instruction_log()] == [
+            (0xFE, Instruction.SYNC_WRITE), (0xFE, Instruction.FAST_SYNC_READ)]
+        assert [bus.read_register(j.servo_id, "Goal Position") for j in driver.joints] == \
+            ticks.tolist()
+        assert present.position_ticks.shape == (2,)
 
 
 def test_a_port_without_a_file_descriptor_still_speaks():

@@ -1,7 +1,8 @@
 """CPU time per tick of the driver and the SDK, waiting in the kernel or spinning (issue 12).
 
 One tick is ``Driver.write_goals`` (a Sync Write of both goals) and
-``Driver.read_present`` (a Fast Sync Read of Moving .. Present Position) on two
+``Driver.read_present`` (a Fast Sync Read of Moving .. Present Position), sent in
+one write as the controller sends them (``Driver.one_burst``), on two
 XL430-W250 at 1 Mbps, through the real driver, ``dynamixel-sdk`` and a pty, to the
 virtual bus process in ``realistic`` timing. Two ways of waiting for the reply run
 in the same run, block by block in turn so both see the same machine load:
@@ -134,8 +135,9 @@ def run_block(driver: Driver, goals_rad: np.ndarray, ticks: int, period_s: float
             if wait_s > 0:
                 time.sleep(wait_s)
         begin = time.perf_counter()
-        driver.write_goals(goals_rad[tick % len(goals_rad)])
-        driver.read_present()
+        with driver.one_burst():  # as the controller sends them (the SDK's spin: no effect)
+            driver.write_goals(goals_rad[tick % len(goals_rad)])
+            driver.read_present()
         latency.append(time.perf_counter() - begin)
     figures.wall_s += time.perf_counter() - start
     figures.cpu_s += time.process_time() - cpu

@@ -33,6 +33,7 @@ policy, the log's ``__exit__`` flushes.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Iterable
@@ -504,13 +505,17 @@ class Controller:
 
         Returns the read-back state, or None on a tick without a read.
         """
-        if cmd_rad is not None:
-            self._goal_ticks = self.driver.write_goals(cmd_rad)
-            self._writes += 1
-            self._commanded_rad = cmd_rad
         if read is None:
             read = self.ticker.ticks % self.options.read_every_ticks == 0
-        present = self._read() if read else None
+        present = None
+        if cmd_rad is not None:
+            with self.driver.one_burst() if read else contextlib.nullcontext():
+                self._goal_ticks = self.driver.write_goals(cmd_rad)
+                self._writes += 1
+                self._commanded_rad = cmd_rad
+                present = self._read() if read else None
+        elif read:
+            present = self._read()
         if self.log is not None or self.on_tick is not None:
             true_error_rad = None
             if present is not None and self.true_error is not None and self.log is not None:

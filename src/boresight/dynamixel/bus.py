@@ -8,10 +8,11 @@ Every address comes from :mod:`boresight.servo_models` (the SDK's control tables
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import logging
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -238,13 +239,24 @@ class Bus:
         try:
             return attempt()
         except OSError as error:
-            gone = (" (the adapter unplugged, or the bus process on the other end gone?)"
-                    if error.errno in _GONE_ERRNOS else "")
-            raise BusError(f"port {self.port_name} failed: {error.strerror or error}"
-                           f"{gone}") from None
+            raise self._port_failed(error) from None
         finally:
             if self.port_handler is not None:
                 self.port_handler.is_using = False
+
+    def _port_failed(self, error: OSError) -> BusError:
+        gone = (" (the adapter unplugged, or the bus process on the other end gone?)"
+                if error.errno in _GONE_ERRNOS else "")
+        return BusError(f"port {self.port_name} failed: {error.strerror or error}{gone}")
+
+    @contextlib.contextmanager
+    def one_burst(self) -> Iterator[None]:
+        """The packets sent inside go out in one write (:meth:`PortHandler.one_burst`)."""
+        try:
+            with self.port_handler.one_burst():
+                yield
+        except OSError as error:
+            raise self._port_failed(error) from None
 
     def call(self, attempt: Callable[[], tuple[T, int, int]], what: str, where: str,
              servo_id: int | None = None, retry_budget: int | None = None) -> T:

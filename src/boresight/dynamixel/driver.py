@@ -383,6 +383,13 @@ class Driver:
         self._send_goals(ticks)
         return ticks
 
+    def one_burst(self):
+        """A context in which the instructions sent go out in one write, when the first
+        reply is awaited (:meth:`Bus.one_burst`): a tick's Sync Write of goals and its
+        read of the present state cost one system call, and on a USB adapter one
+        transfer, instead of two."""
+        return self.bus.one_burst()
+
     def _send_goals(self, ticks: np.ndarray) -> None:
         (t0, t1), (id0, id1) = ticks.tolist(), self._ids
         param = self._goals_layout.pack(id0, t0, id1, t1)

@@ -9,10 +9,11 @@ one), which :meth:`boresight.dynamixel.Bus.guarded` turns into a ``BusError``.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import select
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -101,6 +102,8 @@ class PortHandler(SdkPortHandler):
         #: The open port's file descriptor, where ``select`` can wait on it (POSIX
         #: serial ports; not Windows', nor a port object without one); else None.
         self.fd: int | None = None
+        #: Packets held by :meth:`one_burst` until they go out together, or None.
+        self._held: bytearray | None = None
 
     def setupPort(self, cflag_baud: int) -> bool:  # noqa: N802 - the SDK's name
         if self.is_open:
@@ -126,15 +129,35 @@ class PortHandler(SdkPortHandler):
         super().closePort()
         self.fd = None
 
+    @contextlib.contextmanager
+    def one_burst(self) -> Iterator[None]:
+        """Send the packets written inside in one write, when the first read waits for a
+        reply (or at the end): one system call, and on a USB adapter one transfer,
+        instead of one per packet. The bytes on the wire are the same."""
+        self._held = bytearray()
+        try:
+            yield
+        finally:
+            held, self._held = self._held, None
+            if held:
+                self._write_now(held)
+
     def writePort(self, packet: list[int]) -> int:  # noqa: N802 - the SDK's name
-        """Write ``packet`` whole, straight to the file descriptor where there is one
+        """Write ``packet`` whole (or hold it, inside :meth:`one_burst`); the bytes written."""
+        if self._held is not None:
+            self._held += bytes(packet)
+            return len(packet)
+        return self._write_now(packet)
+
+    def _write_now(self, data) -> int:
+        """Write ``data`` whole, straight to the file descriptor where there is one
         (waiting while the kernel's buffer is full, as pyserial does); the bytes written."""
         if self.fd is None:
-            return self.ser.write(packet)
-        data, sent = memoryview(bytes(packet)), 0
-        while sent < len(data):
+            return self.ser.write(data)
+        view, sent = memoryview(bytes(data)), 0
+        while sent < len(view):
             try:
-                sent += os.write(self.fd, data[sent:])
+                sent += os.write(self.fd, view[sent:])
             except BlockingIOError:
                 select.select([], [self.fd], [])
         return sent
@@ -142,6 +165,9 @@ class PortHandler(SdkPortHandler):
     def readPort(self, length: int) -> bytes:  # noqa: N802 - the SDK's name
         """Up to ``length`` bytes; while none has come, sleep in the kernel until one
         does or the current packet's allowance (:meth:`setPacketTimeout`) runs out."""
+        if self._held:
+            held, self._held = self._held, bytearray()
+            self._write_now(held)
         if length <= 0:
             return b""
         wait_s = max(0.0, (self.packet_timeout - self.getTimeSinceStart()) / 1000.0)
