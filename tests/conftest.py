@@ -176,7 +176,7 @@ def open_sdk_port() -> Iterator[Callable[..., dynamixel.PortHandler]]:
 
 
 def _unit_settings(pan: dict | None = None, tilt: dict | None = None, bus: dict | None = None,
-                   sim: dict | None = None) -> config.Settings:
+                   sim: dict | None = None, controller: dict | None = None) -> config.Settings:
     """Two XL430-W250 (pan -170..170 deg, tilt -60..85 deg) on the virtual bus in instant
     timing; dicts override TOML keys."""
     return config.from_dict({
@@ -184,13 +184,14 @@ def _unit_settings(pan: dict | None = None, tilt: dict | None = None, bus: dict 
                    "tilt": {"id": 2, "min_deg": -60.0, "max_deg": 85.0, **(tilt or {})}},
         "bus": bus or {},
         "sim": {"timing": "instant", **(sim or {})},
+        "controller": controller or {},
     }, "test.toml")
 
 
 @pytest.fixture
 def unit_settings():
-    """A factory of a unit's settings: ``unit_settings(pan=, tilt=, bus=, sim=)``, each a
-    dict of TOML keys over two XL430-W250 in instant timing."""
+    """A factory of a unit's settings: ``unit_settings(pan=, tilt=, bus=, sim=, controller=)``,
+    each a dict of TOML keys over two XL430-W250 in instant timing."""
     return _unit_settings
 
 

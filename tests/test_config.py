@@ -71,6 +71,7 @@ def test_minimal_file_gets_defaults_for_every_section(tmp_path):
     (MINIMAL + "[mount]\nposition_m = [0, 0]\n", "mount.position_m", "[0, 0]"),
     (MINIMAL + "[motion]\nprofile = 'bang'\n", "motion.profile", "'bang'"),
     (MINIMAL + "[controller]\nrate_hz = 0\n", "controller.rate_hz", "0"),
+    (MINIMAL + "[controller]\nspin_max_us = -1\n", "controller.spin_max_us", "-1"),
     (MINIMAL.replace("[joints.pan]", "[joints.pan]\nmodel = 'AX-12'"), "joints.pan.model",
      "AX-12"),
     (MINIMAL + "[[sim.servos]]\nid = 1\nNot_An_Item = 3\n", "sim.servos[0].Not_An_Item", "3"),

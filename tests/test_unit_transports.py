@@ -86,3 +86,14 @@ def test_a_link_is_a_transport_the_caller_opened_used_as_given(backend_settings)
     with unit.open_transport(backend_settings, link) as transport:
         assert transport is link
 
+
+
+@pytest.mark.parametrize("spin_max_us, expected_s", [(0.0, 0.0), (40.0, 40e-6)])
+def test_the_config_bounds_the_controllers_spin_before_a_deadline(spin_max_us, expected_s,
+                                                                  unit_settings):
+    settings = unit_settings(controller={"spin_max_us": spin_max_us})
+    with unit.driver_from_settings(settings, "inprocess") as driver:
+        controller = unit.controller_from_settings(settings, driver,
+                                                   unit.pantilt_from_settings(settings))
+        # Before any sleep was measured the ticker would spin its default 200 us.
+        assert controller.ticker.spin_before_s(0.01) == pytest.approx(expected_s)

@@ -40,7 +40,8 @@ Each measurement is repeated (``--repeat``) and the best kept.
 The machine is shared: the load average is printed with the figures, and
 ``--nice -10`` runs the benchmark favoured like the virtual bus process is.
 
-Usage: ``python tools/bench_loop.py [--seconds S] [--repeat N] [--load N] [--nice N] [--json]``
+Usage: ``python tools/bench_loop.py [--seconds S] [--repeat N] [--load N] [--nice N]
+[--spin-max-us US] [--json]``
 """
 
 from __future__ import annotations
@@ -109,12 +110,16 @@ class TimedDriver:
         return getattr(self._driver, name)
 
 
-def packaged_settings(timing: str = "realistic", rate_hz: float = 100.0) -> config.Settings:
-    """The packaged unit (not $BORESIGHT_CONFIG) with ``timing`` and ``rate_hz``."""
+def packaged_settings(timing: str = "realistic", rate_hz: float = 100.0,
+                      spin_max_us: float | None = None) -> config.Settings:
+    """The packaged unit (not $BORESIGHT_CONFIG) with ``timing``, ``rate_hz`` and (unless
+    None) ``controller.spin_max_us``."""
     settings = config.load(Path(config.__file__).parent / "data" / "pantilt.toml")
+    spin_max_us = settings.controller.spin_max_us if spin_max_us is None else spin_max_us
     return dataclasses.replace(
         settings, sim=dataclasses.replace(settings.sim, timing=timing),
-        controller=dataclasses.replace(settings.controller, rate_hz=rate_hz))
+        controller=dataclasses.replace(settings.controller, rate_hz=rate_hz,
+                                       spin_max_us=spin_max_us))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,10 +136,11 @@ class Run:
     spin_s: float
 
 
-def run_rate(port: str, timing: str, rate_hz: float, seconds: float) -> Run:
+def run_rate(port: str, timing: str, rate_hz: float, seconds: float,
+             spin_max_us: float | None = None) -> Run:
     """Open the unit on ``port`` (``sim``, ``inprocess``) and stream a sweep of about
-    ``seconds`` at ``rate_hz``."""
-    settings = packaged_settings(timing, rate_hz)
+    ``seconds`` at ``rate_hz`` (the controller spinning at most ``spin_max_us``)."""
+    settings = packaged_settings(timing, rate_hz, spin_max_us)
     pantilt = pantilt_from_settings(settings)
     with driver_from_settings(settings, port) as driver:
         controller_from_settings(settings, driver, pantilt).move_to(np.radians([-60.0, -30.0]))
@@ -191,8 +197,9 @@ def driver_cycles_per_s(port: str, seconds: float) -> float:
         time.sleep(0.5)
         began = time.perf_counter()
         for angles in sweep_rad:
-            driver.write_goals(angles)
-            driver.read_present()
+            with driver.one_burst():  # as the controller sends them
+                driver.write_goals(angles)
+                driver.read_present()
         return count / (time.perf_counter() - began)
 
 
@@ -213,11 +220,13 @@ def best(runs, key):
     return min(runs, key=key)
 
 
-def measure_transport(port: str, seconds: float, repeat: int) -> dict:
+def measure_transport(port: str, seconds: float, repeat: int,
+                      spin_max_us: float | None = None) -> dict:
     """Free run (against the driver's own back-to-back cycle), then step the rate down
     from the free-run rate until at most 1 % of ticks overrun, on ``port``."""
     figures: dict = {"port": port, "load_average": os.getloadavg()[0]}
-    free_runs = [run_rate(port, "realistic", FREE_RUN_HZ, seconds) for _ in range(repeat)]
+    free_runs = [run_rate(port, "realistic", FREE_RUN_HZ, seconds, spin_max_us)
+                 for _ in range(repeat)]
     free = best(free_runs, key=lambda r: r.wall_s / r.stats.ticks)
     ceiling_s = free.tick_wire_s
     free_hz = free.stats.ticks / free.wall_s
@@ -231,7 +240,7 @@ def measure_transport(port: str, seconds: float, repeat: int) -> dict:
     figures["rates_tried"] = []
     for factor in RATE_STEPS:
         rate_hz = math.floor(free_hz * factor)
-        stats = best([run_rate(port, "realistic", rate_hz, seconds).stats
+        stats = best([run_rate(port, "realistic", rate_hz, seconds, spin_max_us).stats
                       for _ in range(repeat)], key=lambda st: st.overruns / max(st.ticks, 1))
         figures["rates_tried"].append([rate_hz, stats.overruns, stats.ticks])
         if stats.overruns <= SUSTAINED_OVERRUN_FRACTION * stats.ticks:
@@ -241,13 +250,14 @@ def measure_transport(port: str, seconds: float, repeat: int) -> dict:
     return figures
 
 
-def measure_jitter(rate_hz: float, seconds: float, repeat: int) -> dict:
+def measure_jitter(rate_hz: float, seconds: float, repeat: int,
+                   spin_max_us: float | None = None) -> dict:
     """Tick jitter at ``rate_hz`` on the pty (the run with the lowest p99 of ``repeat``)
     against the bare scheduler's, and that run's CPU time per tick, split up."""
     key = f"{rate_hz:g}hz"
     baseline = best([bare_jitter(rate_hz, seconds) for _ in range(repeat)],
                     key=lambda j: np.percentile(j, 99))
-    run = best([run_rate("sim", "realistic", rate_hz, max(seconds, 3.0))
+    run = best([run_rate("sim", "realistic", rate_hz, max(seconds, 3.0), spin_max_us)
                 for _ in range(repeat)], key=lambda r: r.stats.jitter_p99_s)
     stats, ticks = run.stats, run.stats.ticks
     return {f"jitter_p50_ms_{key}": stats.jitter_p50_s * 1e3,
@@ -263,14 +273,15 @@ def measure_jitter(rate_hz: float, seconds: float, repeat: int) -> dict:
                                            - run.timed.cpu_s) / ticks * 1e6}
 
 
-def measure_loaded(busy: int, seconds: float, repeat: int) -> dict:
+def measure_loaded(busy: int, seconds: float, repeat: int,
+                   spin_max_us: float | None = None) -> dict:
     """The pty's sustained rate, jitter and CPU per tick beside ``busy`` busy-loop
     processes."""
     with busy_processes(busy):
         figures: dict = {"busy_processes": busy, "load_average_start": os.getloadavg()[0],
-                         "pty": measure_transport("sim", seconds, repeat)}
+                         "pty": measure_transport("sim", seconds, repeat, spin_max_us)}
         for rate_hz in JITTER_RATES_HZ:
-            figures.update(measure_jitter(rate_hz, seconds, repeat))
+            figures.update(measure_jitter(rate_hz, seconds, repeat, spin_max_us))
         figures["load_average_end"] = os.getloadavg()[0]
     return figures
 
@@ -286,19 +297,23 @@ def main() -> None:
     parser.add_argument("--nice", type=int, default=0,
                         help="niceness of the benchmark process (e.g. -10, as the virtual "
                              "bus takes; needs permission), to measure on a shared machine")
+    parser.add_argument("--spin-max-us", type=float, default=None, metavar="US",
+                        help="controller.spin_max_us of every run (default: the packaged "
+                             "unit's; 0: sleep only)")
     args = parser.parse_args()
-    seconds, repeat = args.seconds, max(1, args.repeat)
+    seconds, repeat, spin = args.seconds, max(1, args.repeat), args.spin_max_us
     if args.nice:
         os.setpriority(os.PRIO_PROCESS, 0, args.nice)
     report: dict = {"load_average_start": os.getloadavg()[0],
                     "load_averages_start": load_average(),
-                    "niceness": os.getpriority(os.PRIO_PROCESS, 0)}
+                    "niceness": os.getpriority(os.PRIO_PROCESS, 0),
+                    "spin_max_us": packaged_settings(spin_max_us=spin).controller.spin_max_us}
 
     # 1-3: each transport, the same measurements; in process also the bare SDK cycle.
     for key, port in TRANSPORT_PORTS.items():
-        report[key] = measure_transport(port, seconds, repeat)
+        report[key] = measure_transport(port, seconds, repeat, spin)
     report["pty"]["free_run_instant_timing_hz"] = max(
-        r.stats.ticks / r.wall_s for r in (run_rate("sim", "instant", FREE_RUN_HZ, seconds)
+        r.stats.ticks / r.wall_s for r in (run_rate("sim", "instant", FREE_RUN_HZ, seconds, spin)
                                            for _ in range(repeat)))
     sdk_cycle = measure_inprocess(repeat=repeat)
     report["inprocess"]["sdk_cycle_vs_its_ceiling"] = sdk_cycle["inprocess_vs_ceiling"]
@@ -307,10 +322,10 @@ def main() -> None:
     # 4-5: jitter at 100 and 500 Hz against the bare scheduler, and the CPU time per
     # tick, on the pty; then the pty beside busy processes.
     for rate_hz in JITTER_RATES_HZ:
-        report.update(measure_jitter(rate_hz, seconds, repeat))
+        report.update(measure_jitter(rate_hz, seconds, repeat, spin))
     report["log_row_cpu_us"] = log_row_cpu_s() * 1e6
     if args.load:
-        report["loaded"] = measure_loaded(args.load, seconds, repeat)
+        report["loaded"] = measure_loaded(args.load, seconds, repeat, spin)
     report["load_average_end"] = os.getloadavg()[0]
     report["load_averages_end"] = load_average()
     report["targets"] = targets(report)
@@ -344,7 +359,7 @@ def print_report(report: dict) -> None:
     """The figures for people."""
     print(f"load average (1, 5, 15 min): {report['load_averages_start']} at start, "
           f"{report['load_averages_end']} at end ({os.cpu_count()} CPUs); "
-          f"niceness {report['niceness']}")
+          f"niceness {report['niceness']}; controller.spin_max_us {report['spin_max_us']:g}")
     for key, figures in ((key, report[key]) for key in TRANSPORT_PORTS):
         print_transport(key, figures)
     sdk = report["inprocess"]

@@ -165,11 +165,15 @@ class ControllerSettings:
         ``aim`` is settled when every joint is within this many ticks of its goal.
     settle_timeout_s : float
         Give up waiting to settle after this long past the planned end, s.
+    spin_max_us : float
+        The longest spin before each tick's deadline, us (0: sleep only, each tick
+        then starts as late as the sleep wakes; the spin costs CPU on every tick).
     """
 
     rate_hz: float = 100.0
     settle_tolerance_ticks: int = 1
     settle_timeout_s: float = 2.0
+    spin_max_us: float = 300.0
 
 
 @dataclass(frozen=True)
@@ -617,6 +621,7 @@ def _controller(t: Table) -> ControllerSettings:
         settle_tolerance_ticks=t.integer("settle_tolerance_ticks", d.settle_tolerance_ticks,
                                          lo=0, hi=4096),
         settle_timeout_s=t.number("settle_timeout_s", d.settle_timeout_s, lo=0.0, hi=600.0),
+        spin_max_us=t.number("spin_max_us", d.spin_max_us, lo=0.0, hi=10_000.0),
     )
     t.done()
     return settings

@@ -303,6 +303,7 @@ def controller_from_settings(settings: config.Settings, driver: dynamixel.Driver
     if given; on a virtual bus with a truth it reports true pointing errors too
     (:func:`true_error_from_link`)."""
     return Controller(controller_options_from_settings(settings), driver, pantilt, log=log,
+                      spin_s=settings.controller.spin_max_us * 1e-6,
                       true_error=true_error_from_link(driver.link))
 
 
