@@ -334,10 +334,14 @@ def test_a_pass_too_fast_fails_before_anything_moves(capsys, tmp_path):
     assert "is too fast at time scale 500: it needs pan at " in err
     assert err.rstrip().endswith("it fits at a time scale up to 101")
     assert not log.exists()
-    for argv, message in ((["--time-scale", "0"], "--time-scale must be > 0, got 0"),
-                          (["--udp", "9999"], "--udp reads target lines; the sky needs none")):
+    for argv, message in (
+            (["--time-scale", "0"], "--time-scale must be in [0.001, 1e+06], got 0"),
+            # far below the range, the follower's sampling overflowed and never ended
+            (["--time-scale", "1e-300"], "--time-scale must be in [0.001, 1e+06], got 1e-300"),
+            (["--duration", "1e8"], "--duration must be in [0.001, 3.16224e+07], got 1e+08"),
+            (["--udp", "9999"], "--udp reads target lines; the sky needs none")):
         code, _, err = run(capsys, "track", "--sky", "sun", *argv, "--config", cfg)
-        assert code == 2 and message in err
+        assert code == 2 and message in err and err.count("\n") == 1
     code, _, err = run(capsys, "track", "--start", "2014-01-23T06:00Z", "--config", cfg)
     assert code == 2 and "--start is for the sky (--sky or --tle/--sat)" in err
 
@@ -369,3 +373,6 @@ def test_passes_lists_each_pass_and_how_the_unit_follows_it(capsys, tmp_path):
     assert lines[2].startswith("     not followable: best on the normal branch, off target ")
     code, _, err = run(capsys, "passes", "--tle", ISS_TLE, "--config", cfg)
     assert code == 2 and "--tle FILE and --sat NAME_OR_ID go together" in err
+    code, _, err = run(capsys, "passes", "--tle", ISS_TLE, "--sat", "25544", "--time-scale",
+                       "2e6", "--config", cfg)
+    assert code == 2 and "--time-scale must be in [0.001, 1e+06], got 2e+06" in err

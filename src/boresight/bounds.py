@@ -33,6 +33,10 @@ SPEED_DEG_S = (1e-3, 1e4)
 ACCEL_DEG_S2 = (1e-3, 1e6)
 #: A move's given duration (``--duration``, a step's ``duration_s``), s.
 DURATION_S = (1e-3, 86_400.0)
+#: How much faster than real time the sky runs (``track``/``passes --time-scale``).
+TIME_SCALE = (1e-3, 1e6)
+#: How long ``track`` follows the sky (``--duration``), s of the sky's time: a year.
+SKY_DURATION_S = (1e-3, 366 * 86_400.0)
 
 #: How much of a value an error message quotes, characters.
 _QUOTE_CHARS = 80

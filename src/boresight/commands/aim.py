@@ -171,9 +171,8 @@ def _track_sky(args: argparse.Namespace) -> int:
     """``boresight track --sky`` / ``--tle --sat``: follow it, checked before it moves."""
     if args.udp is not None:
         raise _usage("track: --udp reads target lines; the sky needs none")
-    for option, value in (("--time-scale", args.time_scale), ("--duration", args.duration)):
-        if value is not None and value <= 0:
-            raise _usage(f"track: {option} must be > 0, got {value:g}")
+    targeting.check_sky_range("track", "--time-scale", args.time_scale, bounds.TIME_SCALE)
+    targeting.check_sky_range("track", "--duration", args.duration, bounds.SKY_DURATION_S)
     from boresight import following  # the sky extra: only when asked for
 
     settings = load_settings(args)

@@ -7,6 +7,7 @@ import argparse
 import math
 import time
 
+from boresight import bounds
 from boresight.commands import emit, finite_float, load_settings, targeting
 from boresight.errors import UsageError
 from boresight.unit import motion_limits_from_settings, pantilt_from_settings, site_from_settings
@@ -47,8 +48,7 @@ def run(args: argparse.Namespace) -> int:
     if not -90.0 <= args.min_el < 90.0:
         raise UsageError(f"boresight passes: --min-el must be in [-90, 90) deg, got "
                          f"{args.min_el:g}")
-    if not args.time_scale > 0.0:
-        raise UsageError(f"boresight passes: --time-scale must be > 0, got {args.time_scale:g}")
+    targeting.check_sky_range("passes", "--time-scale", args.time_scale, bounds.TIME_SCALE)
     from boresight import passes  # the sky extra: only when asked for
 
     settings = load_settings(args)

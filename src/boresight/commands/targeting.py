@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from boresight import config
+from boresight import bounds, config
 from boresight.commands import finite_float
 from boresight.errors import UsageError
 from boresight.targets import Direction, Site
@@ -69,6 +69,15 @@ def check_sky_options(args: argparse.Namespace) -> bool:
     if sky is not None and tle is not None:
         raise UsageError(f"boresight {args.verb}: give --sky or --tle/--sat, not both")
     return sky is not None or tle is not None
+
+
+def check_sky_range(verb: str, option: str, value: float | None,
+                    limits: tuple[float, float]) -> None:
+    """A usage error unless ``value`` (None: not given) is within ``limits``, both ends
+    included (:mod:`boresight.bounds`)."""
+    if value is not None and not bounds.in_range(value, limits):
+        raise UsageError(f"boresight {verb}: {option} must be in [{limits[0]:g}, "
+                         f"{limits[1]:g}], got {value:g}")
 
 
 def check_target(args: argparse.Namespace, point: list, required: bool = True) -> None:
