@@ -14,6 +14,8 @@ import subprocess
 import time
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from boresight.rotator.protocol import (
     LineFramer,
@@ -165,6 +167,34 @@ def test_unknown_and_malformed_lines_get_a_negative_rprt_and_move_nothing(line, 
     assert replies == [reply]
     assert all(call[0] in ("get_pos",) for call in rotator.calls)
     assert not any(call[0] in ("set_pos", "move", "stop", "park") for call in rotator.calls)
+
+
+#: Lines a misbehaving client might send: the commands and their parts, numbers of every
+#: form, separators and bytes that are not text, in any order.
+TOKENS = st.sampled_from(["P", "p", "\\set_pos", "+p", ";P", "|p", ",P", "M", "S", "K", "_",
+                          "q", "\\dump_state", "R", "2", "16", "CCW", "-1", "100", "1e308",
+                          "-1e308", "nan", "inf", "1,5", "0x10", "10.5abc", "+", " ", "\t",
+                          "\\", "360", "-90", "91", "180.0001"])
+LINES = st.lists(st.one_of(TOKENS, st.text(max_size=8),
+                           st.binary(max_size=8).map(lambda b: b.decode("latin-1"))),
+                 max_size=8).map(" ".join)
+
+
+@settings(max_examples=200, deadline=None)
+@given(lines=st.lists(LINES, min_size=1, max_size=6))
+def test_any_lines_get_well_formed_replies_and_only_finite_positions_move(lines):
+    replies, rotator = replay([(line.replace("\n", " ") + "\n").encode("utf-8", "replace")
+                               for line in lines])
+    for reply in replies:
+        assert reply == b"" or reply.endswith(b"\n")
+        codes = [int(line.split(b"RPRT ")[-1]) for line in reply.split(b"\n")
+                 if b"RPRT " in line]
+        assert set(codes) <= {code.value for code in ReturnCode}
+    for call in rotator.calls:
+        if call[0] == "set_pos":
+            assert all(math.isfinite(v) for v in call[1:])
+        if call[0] == "move":
+            assert call[2] is None or 1 <= call[2] <= 100
 
 
 def test_arguments_reach_the_rotator_in_radians():
