@@ -166,7 +166,10 @@ def test_one_burst_holds_the_packets_until_a_reply_is_awaited_then_writes_them_a
             assert port.readPort(1) == b""  # nobody answers; the packets went first
             assert pending() == bytes([1, 2, 3, 4, 5])
             port.writePort([6])
-        assert pending() == bytes([6])  # what is left goes out at the end of the block
+            with port.one_burst():  # a burst inside a burst is that burst
+                port.writePort([8])
+            assert pending() == b""
+        assert pending() == bytes([6, 8])  # what is left goes out at the end of the block
         port.writePort([7])
         assert pending() == bytes([7])  # outside a burst: at once
     finally:

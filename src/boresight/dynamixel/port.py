@@ -133,7 +133,11 @@ class PortHandler(SdkPortHandler):
     def one_burst(self) -> Iterator[None]:
         """Send the packets written inside in one write, when the first read waits for a
         reply (or at the end): one system call, and on a USB adapter one transfer,
-        instead of one per packet. The bytes on the wire are the same."""
+        instead of one per packet. The bytes on the wire are the same. Inside another
+        burst it is that burst."""
+        if self._held is not None:
+            yield
+            return
         self._held = bytearray()
         try:
             yield
