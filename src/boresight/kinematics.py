@@ -128,6 +128,36 @@ class _ScalarOps:
         return float(math.ceil(x)) if math.isfinite(x) else x
 
 
+def nearest_branch(branches, near_pan, near_tilt) -> np.ndarray:
+    """Of solution branches, each moved by whole turns nearest ``near``, the nearest.
+
+    Parameters
+    ----------
+    branches : iterable of (pan, tilt)
+        Each a pair of arrays of one shape (...), rad.
+    near_pan, near_tilt : array_like, shape (...)
+        The preferred angles, rad.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2)
+        (pan, tilt), rad (the first branch on a tie); NOT limit-checked.
+    """
+    best_pan = best_tilt = best_cost = None
+    for pan, tilt in branches:
+        pan = pan + TWO_PI * np.rint((near_pan - pan) / TWO_PI)
+        tilt = tilt + TWO_PI * np.rint((near_tilt - tilt) / TWO_PI)
+        cost = (pan - near_pan) ** 2 + (tilt - near_tilt) ** 2
+        if best_cost is None:
+            best_pan, best_tilt, best_cost = pan, tilt, cost
+        else:
+            better = cost < best_cost
+            best_pan = np.where(better, pan, best_pan)
+            best_tilt = np.where(better, tilt, best_tilt)
+            best_cost = np.where(better, cost, best_cost)
+    return np.stack(np.broadcast_arrays(best_pan, best_tilt), axis=-1)
+
+
 def quat_mount_from_boresight(pan, tilt) -> np.ndarray:
     """The boresight frame's orientation in the mount frame, ``Rz(pan) Ry(-tilt)``, as quaternions.
 
@@ -317,18 +347,7 @@ class PanTilt:
         vertical = horizontal <= VERTICAL_COS * np.abs(direction[..., 2])
         pan = np.where(vertical, near_pan, np.arctan2(direction[..., 1], direction[..., 0]))
         tilt = np.arctan2(direction[..., 2], horizontal)
-        best_pan = best_tilt = best_cost = None
-        for pan_b, tilt_b in ((pan, tilt), (pan + math.pi, math.pi - tilt)):
-            pan_b = pan_b + TWO_PI * np.rint((near_pan - pan_b) / TWO_PI)
-            tilt_b = tilt_b + TWO_PI * np.rint((near_tilt - tilt_b) / TWO_PI)
-            cost = (pan_b - near_pan) ** 2 + (tilt_b - near_tilt) ** 2
-            if best_cost is None:
-                best_pan, best_tilt, best_cost = pan_b, tilt_b, cost
-            else:
-                better = cost < best_cost
-                best_pan = np.where(better, pan_b, best_pan)
-                best_tilt = np.where(better, tilt_b, best_tilt)
-        return np.stack(np.broadcast_arrays(best_pan, best_tilt), axis=-1)
+        return nearest_branch(((pan, tilt), (pan + math.pi, math.pi - tilt)), near_pan, near_tilt)
 
     def solve_direction(self, direction_in_world, near=None, clamp: bool = False):
         """Pan/tilt looking along directions, inside the limits, nearest ``near``.

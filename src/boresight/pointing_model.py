@@ -40,7 +40,7 @@ import numpy as np
 
 from boresight import geometry
 from boresight.errors import GeometryError
-from boresight.kinematics import TWO_PI, VERTICAL_COS, PanTilt
+from boresight.kinematics import VERTICAL_COS, PanTilt, nearest_branch
 
 #: The Newton refinement of a solve stops once its step is below this, rad.
 REFINE_TOL_RAD = 1e-13
@@ -330,22 +330,14 @@ class CalibratedPanTilt(PanTilt):
         first = np.arcsin(sin_tilt)
         horizontal = np.hypot(u[..., 0], u[..., 1])
         u_azimuth = np.arctan2(u[..., 1], u[..., 0])
-        best_pan = best_tilt = best_cost = None
-        for tilt in (first, math.pi - first):
+
+        def readings(tilt):
+            """The (pan, tilt) readings of the branch whose true tilt is ``tilt``."""
             # The boresight Rx(s) Ry(-T) Rz(c) x before the pan turns it.
             w_x = math.cos(c) * np.cos(tilt)
             w_y = math.cos(s) * math.sin(c) - math.sin(s) * math.cos(c) * np.sin(tilt)
             pan = np.where(horizontal > VERTICAL_COS, u_azimuth - np.arctan2(w_y, w_x),
                            near_pan - self.pan_zero_rad)
-            pan = pan + self.pan_zero_rad
-            tilt = tilt + self.tilt_zero_rad
-            pan = pan + TWO_PI * np.rint((near_pan - pan) / TWO_PI)
-            tilt = tilt + TWO_PI * np.rint((near_tilt - tilt) / TWO_PI)
-            cost = (pan - near_pan) ** 2 + (tilt - near_tilt) ** 2
-            if best_cost is None:
-                best_pan, best_tilt, best_cost = pan, tilt, cost
-            else:
-                better = cost < best_cost
-                best_pan = np.where(better, pan, best_pan)
-                best_tilt = np.where(better, tilt, best_tilt)
-        return np.stack(np.broadcast_arrays(best_pan, best_tilt), axis=-1)
+            return pan + self.pan_zero_rad, tilt + self.tilt_zero_rad
+
+        return nearest_branch(map(readings, (first, math.pi - first)), near_pan, near_tilt)
